@@ -1,0 +1,76 @@
+"""Point Maze speed: env steps/s of the vectorised core and of the gymnasium env.
+
+Run: .venv/bin/python benchmarks/env_speed.py
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from peg.envs.pointmaze import PointMazeCore
+from peg.envs.registry import make_env
+
+
+def steps_per_second(step: Callable[[], None], steps_per_call: int, min_time: float = 1.0) -> float:
+    """Call ``step`` repeatedly for at least ``min_time`` seconds; return steps per second."""
+    step()  # warm-up (caches, first allocations)
+    calls, start = 0, time.perf_counter()
+    while (elapsed := time.perf_counter() - start) < min_time:
+        for _ in range(10):
+            step()
+        calls += 10
+    return calls * steps_per_call / elapsed
+
+
+def core_stepper(n: int, pixel: bool) -> Callable[[], None]:
+    core = PointMazeCore()
+    rng = np.random.default_rng(0)
+    actions = rng.uniform(-1, 1, size=(64, n, 2))
+    pos = np.zeros((n, 2))
+    t = 0
+
+    def step() -> None:
+        nonlocal pos, t
+        pos = core.step(pos, actions[t % len(actions)])
+        if pixel:
+            core.render(pos, 64)
+        t += 1
+
+    return step
+
+
+def env_stepper(name: str) -> Callable[[], None]:
+    env = make_env(name)
+    env.reset(seed=0)
+    env.action_space.seed(0)
+
+    def step() -> None:
+        _, _, _, truncated, _ = env.step(env.action_space.sample())
+        if truncated:
+            env.reset()
+
+    return step
+
+
+def main() -> None:
+    rows = []
+    for pixel in (False, True):
+        for n in (1, 16, 256):
+            kind = "pixel (64x64 render)" if pixel else "state"
+            rows.append(
+                (f"`PointMazeCore`, N={n}", kind, steps_per_second(core_stepper(n, pixel), n))
+            )
+    for name in ("pointmaze", "pointmaze-pixel"):
+        kind = "pixel (64x64 render)" if name.endswith("pixel") else "state"
+        rows.append((f"`make_env({name!r})`, single", kind, steps_per_second(env_stepper(name), 1)))
+    print("| simulator | observation | env steps/s |")
+    print("|---|---|---:|")
+    for sim, kind, rate in rows:
+        print(f"| {sim} | {kind} | {rate:,.0f} |")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,118 @@
+"""The registry of peg's environments.
+
+Adding an environment takes one `EnvInfo` entry in `ENV_SPECS`; its module is imported only when
+the environment is made, so optional heavy dependencies (MuJoCo, the NES emulator) are needed only
+for the environments that use them.
+"""
+
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+from gymnasium.envs.registration import EnvSpec
+
+from peg.envs.base import GoalEnv
+from peg.errors import MissingExtraError, UnknownNameError
+
+
+@dataclass(frozen=True)
+class EnvInfo:
+    """Static facts about a registered environment, known without importing it.
+
+    ``entry_point`` is ``"module:Class"``; ``kwargs`` are passed to the class (overridable in
+    `make_env`); ``extra`` names the pip extra the environment needs (None: core install).
+    """
+
+    name: str
+    obs_kind: Literal["state", "image"]
+    episode_length: int
+    num_eval_goals: int
+    description: str
+    extra: str | None
+    entry_point: str
+    action_space: str
+    kwargs: dict[str, Any] = field(default_factory=dict, hash=False)
+
+
+_POINTMAZE_ACTIONS = "Box(-0.95, 0.95, (2,), float32)"
+
+ENV_SPECS: dict[str, EnvInfo] = {
+    info.name: info
+    for info in (
+        EnvInfo(
+            name="pointmaze",
+            obs_kind="state",
+            episode_length=50,
+            num_eval_goals=11,
+            description="10x10 point maze, observation (x, y)",
+            extra=None,
+            entry_point="peg.envs.pointmaze:PointMazeEnv",
+            action_space=_POINTMAZE_ACTIONS,
+            kwargs={"pixel": False},
+        ),
+        EnvInfo(
+            name="pointmaze-pixel",
+            obs_kind="image",
+            episode_length=50,
+            num_eval_goals=11,
+            description="10x10 point maze, 64x64 top-down images",
+            extra=None,
+            entry_point="peg.envs.pointmaze:PointMazeEnv",
+            action_space=_POINTMAZE_ACTIONS,
+            kwargs={"pixel": True},
+        ),
+    )
+}
+
+
+def env_names() -> list[str]:
+    """The registered environment names, in registration order."""
+    return list(ENV_SPECS)
+
+
+def env_info(name: str) -> EnvInfo:
+    """The `EnvInfo` of ``name``; raises `UnknownNameError` for an unregistered name."""
+    try:
+        return ENV_SPECS[name]
+    except KeyError:
+        choices = ", ".join(env_names())
+        raise UnknownNameError(f"unknown env {name!r}; valid choices: {choices}") from None
+
+
+def make_env(name: str, **kwargs: Any) -> GoalEnv:
+    """Construct the environment ``name``; ``kwargs`` override the registered constructor
+    arguments (e.g. ``render_mode="rgb_array"``)."""
+    info = env_info(name)
+    module_name, class_name = info.entry_point.split(":")
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as e:
+        if info.extra is None:
+            raise
+        raise MissingExtraError(
+            f"env {name!r} needs the {info.extra!r} extra: pip install 'peg[{info.extra}]' ({e})"
+        ) from e
+    merged = {**info.kwargs, **kwargs}
+    env = getattr(module, class_name)(**merged)
+    # A spec lets gymnasium tools (e.g. the env checker) re-create and identify the env.
+    env.spec = EnvSpec(id=name, entry_point=info.entry_point, kwargs=merged)
+    return env
+
+
+def describe_envs() -> list[dict[str, Any]]:
+    """One row per environment for listings: name, observation kind, action space, episode
+    length, number of evaluation goals, description and required extra."""
+    return [
+        {
+            "name": info.name,
+            "obs_kind": info.obs_kind,
+            "action_space": info.action_space,
+            "episode_length": info.episode_length,
+            "num_eval_goals": info.num_eval_goals,
+            "description": info.description,
+            "extra": info.extra,
+        }
+        for info in ENV_SPECS.values()
+    ]

@@ -1,0 +1,23 @@
+"""Errors that reach the user as one clear line (the CLI prints them and exits with code 2)."""
+
+from __future__ import annotations
+
+
+class PegError(Exception):
+    """Base of every error peg reports to the user without a traceback."""
+
+
+class UnknownNameError(PegError, ValueError):
+    """A name (environment, preset, goal picker, ...) that is not one of the valid choices."""
+
+
+class MissingExtraError(PegError, ImportError):
+    """A component needs an optional dependency group (pip extra) that is not installed."""
+
+
+class ConfigError(PegError, ValueError):
+    """A config value no run can use, or a config that conflicts with a saved run."""
+
+
+class RunDirError(PegError):
+    """A run directory that cannot be used (not writable, a file, damaged beyond recovery)."""
