@@ -1,0 +1,141 @@
+"""The PEG agent: world model, achiever and explorer, their updates and their policies."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+from peg.behavior.achiever import Achiever
+from peg.behavior.explorer import Explorer
+from peg.config import Config
+from peg.device import autocast
+from peg.models.rssm import State
+from peg.models.world_model import ObsSpec, WorldModel
+
+
+@dataclass
+class PolicyState:
+    """What a policy carries between environment steps: the latent and the last action."""
+
+    latent: State
+    action: torch.Tensor
+
+
+class Agent(nn.Module):
+    """Everything that learns. `train(batch)` is one update; `observe` and `act` drive envs."""
+
+    def __init__(self, spec: ObsSpec, cfg: Config, device: torch.device, precision: str):
+        super().__init__()
+        self.spec, self.cfg, self.device, self.precision = spec, cfg, device, precision
+        self.wm = WorldModel(spec, cfg.model)
+        self.achiever = Achiever(self.wm, spec.action_dim, cfg.behavior)
+        self.explorer = Explorer(self.wm, spec.action_dim, cfg.behavior)
+        self.to(device)
+        m = cfg.model
+        self.wm_opt = torch.optim.AdamW(
+            self.wm.parameters(), m.lr, eps=m.eps, weight_decay=m.weight_decay
+        )
+
+    def autocast(self):  # noqa: ANN201
+        return autocast(self.device, self.precision)
+
+    # ----------------------------------------------------------------------------- training
+    def train_step(self, batch: dict[str, torch.Tensor]) -> dict[str, float]:
+        """One update: world model, achiever + temporal distance, ensemble, explorer."""
+        with self.autocast():
+            wm_loss, post, wm_metrics = self.wm.loss(batch)
+        embed = wm_metrics.pop("_embed")
+        self.wm_opt.zero_grad(set_to_none=True)
+        wm_loss.backward()
+        nn.utils.clip_grad_norm_(self.wm.parameters(), self.cfg.model.grad_clip)
+        self.wm_opt.step()
+
+        post = post.detach()
+        start = post.map(lambda x: x.reshape(-1, x.shape[-1]))
+        flat_embed = embed.detach().reshape(-1, embed.shape[-1])
+        # Training goals: embeddings of other states of the same batch, shuffled.
+        goals = flat_embed[torch.randperm(flat_embed.shape[0], device=flat_embed.device)]
+        with self.autocast():
+            metrics = dict(wm_metrics)
+            metrics.update(self.achiever.train_step(self.wm, start, goals))
+            feat = post.feat()
+            metrics.update(
+                self.explorer.disagreement.update(
+                    feat[:, :-1], batch["action"][:, 1:], post.stoch[:, 1:]
+                )
+            )
+            metrics.update(self.explorer.train_step(self.wm, start))
+        metrics["wm/loss"] = wm_loss.detach()
+        return {k: float(v) for k, v in metrics.items()}
+
+    # ----------------------------------------------------------------------------- acting
+    def initial(self, batch: int) -> PolicyState:
+        return PolicyState(
+            self.wm.rssm.initial(batch, self.device),
+            torch.zeros(batch, self.spec.action_dim, device=self.device),
+        )
+
+    def to_tensor(self, obs) -> torch.Tensor:  # noqa: ANN001 - numpy array
+        return torch.as_tensor(obs, device=self.device)
+
+    @torch.no_grad()
+    def encode_goal(self, goal_obs) -> torch.Tensor:  # noqa: ANN001 - numpy array
+        """Encoder embedding of goal observations (N, ...)."""
+        with self.autocast():
+            return self.wm.encode(self.to_tensor(goal_obs)).float()
+
+    @torch.no_grad()
+    def observe(self, state: PolicyState, obs, is_first) -> State:  # noqa: ANN001
+        """Posterior latent after seeing `obs` (N, ...); `is_first` (N,) resets the latent."""
+        keep = (~self.to_tensor(is_first).bool()).float().unsqueeze(-1)
+        prev = state.latent.map(lambda x: x * keep)
+        with self.autocast():
+            embed = self.wm.encode(self.to_tensor(obs))
+            post, _ = self.wm.rssm.obs_step(prev, state.action * keep, embed)
+        return post
+
+    @torch.no_grad()
+    def act(
+        self, latent: State, goal_embed: torch.Tensor | None, achiever: torch.Tensor, sample: bool
+    ) -> torch.Tensor:
+        """Actions (N, A): the achiever's where `achiever` (N,) is true, else the explorer's."""
+        feat = latent.feat()
+        with self.autocast():
+            out = torch.empty(feat.shape[0], self.spec.action_dim, device=self.device)
+            if achiever.any():
+                out[achiever] = self.achiever.ac.act(feat[achiever], goal_embed[achiever], sample)
+            if (~achiever).any():
+                out[~achiever] = self.explorer.ac.act(feat[~achiever], None, sample)
+        return out
+
+    @torch.no_grad()
+    def goal_distance(self, latent: State, goal_embed: torch.Tensor) -> torch.Tensor:
+        """D's estimate, in environment steps, from each latent to its goal."""
+        with self.autocast():
+            emb = self.wm.embed_head(latent.feat())
+            return self.achiever.distance.steps(emb, goal_embed)
+
+    # ----------------------------------------------------------------------------- state
+    def optimizers(self) -> dict[str, torch.optim.Optimizer]:
+        return {
+            "wm": self.wm_opt,
+            "achiever_actor": self.achiever.ac.actor_opt,
+            "achiever_critic": self.achiever.ac.critic_opt,
+            "distance": self.achiever.distance.opt,
+            "explorer_actor": self.explorer.ac.actor_opt,
+            "explorer_critic": self.explorer.ac.critic_opt,
+            "ensemble": self.explorer.disagreement.opt,
+        }
+
+    def full_state(self) -> dict:
+        return {
+            "modules": self.state_dict(),
+            "optimizers": {k: o.state_dict() for k, o in self.optimizers().items()},
+        }
+
+    def load_full_state(self, state: dict) -> None:
+        self.load_state_dict(state["modules"])
+        for k, opt in self.optimizers().items():
+            opt.load_state_dict(state["optimizers"][k])

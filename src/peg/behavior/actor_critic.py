@@ -1,0 +1,132 @@
+"""Actor-critic trained in imagination by backpropagating lambda-returns through the dynamics.
+
+Shared by the achiever (conditioned on a goal embedding) and the explorer (no conditioning).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import copy
+from collections.abc import Iterator
+
+import torch
+from torch import nn
+
+from peg.config import BehaviorConfig
+from peg.models.nets import TruncatedNormal, mlp, sigmoid_std
+from peg.models.rssm import RSSM, State
+
+
+@contextlib.contextmanager
+def frozen(*modules: nn.Module) -> Iterator[None]:
+    """Stop gradients into the modules' parameters (they still pass gradients to their inputs)."""
+    params = [p for m in modules for p in m.parameters()]
+    flags = [p.requires_grad for p in params]
+    for p in params:
+        p.requires_grad_(False)
+    try:
+        yield
+    finally:
+        for p, flag in zip(params, flags, strict=True):
+            p.requires_grad_(flag)
+
+
+def lambda_returns(
+    rewards: torch.Tensor, values: torch.Tensor, discount: float, lam: float
+) -> torch.Tensor:
+    """TD(lambda) targets. rewards (H, N) for transitions t -> t+1, values (H+1, N) of states
+    0..H; returns (H, N) targets for states 0..H-1, bootstrapped with values[H]."""
+    out = []
+    last = values[-1]
+    for t in reversed(range(rewards.shape[0])):
+        last = rewards[t] + discount * ((1 - lam) * values[t + 1] + lam * last)
+        out.append(last)
+    return torch.stack(out[::-1], 0)
+
+
+class ActorCritic(nn.Module):
+    """Tanh-mean truncated-normal actor and a critic with a slow target copy."""
+
+    def __init__(self, feat_size: int, cond_size: int, action_dim: int, cfg: BehaviorConfig):
+        super().__init__()
+        self.cfg = cfg
+        inp = feat_size + cond_size
+        self.actor = mlp(inp, 2 * action_dim, cfg.units, cfg.layers)
+        self.critic = mlp(inp, 1, cfg.units, cfg.layers)
+        self.slow_critic = copy.deepcopy(self.critic).requires_grad_(False)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), cfg.actor_lr, eps=1e-5)
+        self.critic_opt = torch.optim.Adam(self.critic.parameters(), cfg.critic_lr, eps=1e-5)
+        self.register_buffer("updates", torch.zeros((), dtype=torch.long))
+
+    @staticmethod
+    def _inp(feat: torch.Tensor, cond: torch.Tensor | None) -> torch.Tensor:
+        return feat if cond is None else torch.cat([feat, cond], -1)
+
+    def dist(self, feat: torch.Tensor, cond: torch.Tensor | None = None) -> TruncatedNormal:
+        mean, std = self.actor(self._inp(feat, cond)).float().chunk(2, -1)
+        return TruncatedNormal(torch.tanh(mean), sigmoid_std(std))
+
+    def act(self, feat: torch.Tensor, cond: torch.Tensor | None, sample: bool) -> torch.Tensor:
+        d = self.dist(feat, cond)
+        return d.rsample() if sample else d.mode()
+
+    def value(self, feat: torch.Tensor, cond: torch.Tensor | None, slow: bool) -> torch.Tensor:
+        net = self.slow_critic if slow else self.critic
+        return net(self._inp(feat, cond)).float().squeeze(-1)
+
+    def imagine(
+        self, rssm: RSSM, start: State, cond: torch.Tensor | None, horizon: int
+    ) -> tuple[State, torch.Tensor, torch.Tensor]:
+        """Roll the actor forward in the (frozen) dynamics; returns states (H+1, N),
+        actions (H, N, A) and the actor's entropy at each step (H, N)."""
+        entropies = []
+
+        def policy(feat: torch.Tensor) -> torch.Tensor:
+            d = self.dist(feat, cond)
+            entropies.append(d.entropy().sum(-1))
+            return d.rsample()
+
+        with frozen(rssm):
+            states, actions = rssm.imagine(start, policy, horizon)
+        return states, actions, torch.stack(entropies, 0)
+
+    def update(
+        self,
+        states: State,
+        entropy: torch.Tensor,
+        rewards: torch.Tensor,
+        cond: torch.Tensor | None,
+    ) -> dict[str, torch.Tensor]:
+        """One actor and one critic step on an imagined rollout whose rewards are differentiable
+        functions of the states (dynamics backprop)."""
+        cfg = self.cfg
+        feats = states.feat()
+        cond_seq = None if cond is None else cond.unsqueeze(0).expand(feats.shape[0], -1, -1)
+        values = self.value(feats, cond_seq, slow=True)
+        returns = lambda_returns(rewards, values, cfg.discount, cfg.lam)
+        steps = torch.arange(returns.shape[0], device=returns.device, dtype=returns.dtype)
+        weights = (cfg.discount**steps).unsqueeze(1)  # discount of reaching each start state
+        actor_loss = -(weights * (returns + cfg.actor_entropy * entropy)).mean()
+        self.actor_opt.zero_grad(set_to_none=True)
+        actor_loss.backward()
+        nn.utils.clip_grad_norm_(self.actor.parameters(), cfg.grad_clip)
+        self.actor_opt.step()
+
+        critic_in = self._inp(feats[:-1].detach(), None if cond_seq is None else cond_seq[:-1])
+        pred = self.critic(critic_in).float().squeeze(-1)
+        critic_loss = 0.5 * (weights * (pred - returns.detach()).pow(2)).mean()
+        self.critic_opt.zero_grad(set_to_none=True)
+        critic_loss.backward()
+        nn.utils.clip_grad_norm_(self.critic.parameters(), cfg.grad_clip)
+        self.critic_opt.step()
+
+        self.updates += 1
+        if int(self.updates) % cfg.slow_target_every == 0:
+            self.slow_critic.load_state_dict(self.critic.state_dict())
+        return {
+            "actor_loss": actor_loss.detach(),
+            "critic_loss": critic_loss.detach(),
+            "return": returns.detach().mean(),
+            "reward": rewards.detach().mean(),
+            "entropy": entropy.detach().mean(),
+        }

@@ -1,0 +1,62 @@
+"""The explorer: Plan2Explore's disagreement ensemble and an actor-critic maximising it."""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from peg.behavior.actor_critic import ActorCritic, frozen
+from peg.config import BehaviorConfig
+from peg.models.nets import EnsembleMLP
+from peg.models.rssm import State
+from peg.models.world_model import WorldModel
+
+
+class Disagreement(nn.Module):
+    """K heads predicting the next stochastic state from (features, action)."""
+
+    def __init__(self, feat_size: int, action_dim: int, stoch: int, cfg: BehaviorConfig) -> None:
+        super().__init__()
+        self.cfg = cfg
+        self.heads = EnsembleMLP(cfg.ensemble, feat_size + action_dim, stoch, cfg.units, cfg.layers)
+        self.opt = torch.optim.Adam(self.heads.parameters(), cfg.ensemble_lr, eps=1e-5)
+
+    def reward(self, feat: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """Intrinsic reward: mean over dimensions of the heads' standard deviation."""
+        shape = feat.shape[:-1]
+        x = torch.cat([feat, action], -1).reshape(-1, feat.shape[-1] + action.shape[-1])
+        preds = self.heads(x).float()
+        return preds.std(0).mean(-1).reshape(shape)
+
+    def update(
+        self, feat: torch.Tensor, action: torch.Tensor, next_stoch: torch.Tensor
+    ) -> dict[str, torch.Tensor]:
+        x = torch.cat([feat, action], -1).reshape(-1, feat.shape[-1] + action.shape[-1]).detach()
+        target = next_stoch.reshape(-1, next_stoch.shape[-1]).detach()
+        preds = self.heads(x).float()
+        loss = 0.5 * (preds - target.unsqueeze(0)).pow(2).sum(-1).mean(-1).sum()
+        self.opt.zero_grad(set_to_none=True)
+        loss.backward()
+        nn.utils.clip_grad_norm_(self.heads.parameters(), self.cfg.grad_clip)
+        self.opt.step()
+        return {"ensemble/loss": loss.detach()}
+
+
+class Explorer(nn.Module):
+    """pi^E(a | s) rewarded by ensemble disagreement."""
+
+    def __init__(self, wm: WorldModel, action_dim: int, cfg: BehaviorConfig) -> None:
+        super().__init__()
+        self.cfg = cfg
+        self.ac = ActorCritic(wm.feat_size, 0, action_dim, cfg)
+        self.disagreement = Disagreement(wm.feat_size, action_dim, wm.cfg.stoch, cfg)
+
+    def reward(self, states: State, actions: torch.Tensor) -> torch.Tensor:
+        """Rewards (H, N) for transitions t -> t+1 of an imagined rollout."""
+        return self.disagreement.reward(states.feat()[:-1], actions)
+
+    def train_step(self, wm: WorldModel, start: State) -> dict[str, torch.Tensor]:
+        states, actions, entropy = self.ac.imagine(wm.rssm, start, None, self.cfg.horizon)
+        with frozen(self.disagreement):
+            rewards = self.reward(states, actions)
+        return {f"explorer/{k}": v for k, v in self.ac.update(states, entropy, rewards, None).items()}

@@ -1,0 +1,410 @@
+"""Typed configuration and named presets.
+
+A run's config is built in order: dataclass defaults, then the environment preset (the paper's
+values for that environment), then the budget presets named by ``--preset`` (``debug``, ``cpu``,
+``paper``), then the command-line overrides. Every field is a command-line flag.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+from peg.errors import ConfigError, UnknownNameError
+
+
+@dataclass
+class ModelConfig:
+    """World model (RSSM with MLP encoder and decoder)."""
+
+    deter: int = 200
+    """Size of the deterministic GRU state."""
+    stoch: int = 50
+    """Size of the continuous stochastic state."""
+    hidden: int = 200
+    """Hidden size of the RSSM's input and posterior/prior layers."""
+    units: int = 400
+    """Units of the encoder, decoder and embed-head MLPs."""
+    layers: int = 3
+    """Layers of the encoder, decoder and embed-head MLPs."""
+    kl_balance: float = 0.8
+    """Weight of the prior side of the balanced KL."""
+    free_nats: float = 1.0
+    """KL below this many nats is not penalised."""
+    lr: float = 3e-4
+    eps: float = 1e-5
+    grad_clip: float = 100.0
+    weight_decay: float = 1e-6
+
+
+@dataclass
+class BehaviorConfig:
+    """Achiever, explorer, temporal distance and the disagreement ensemble."""
+
+    units: int = 400
+    """Units of actor, critic, temporal-distance and ensemble MLPs."""
+    layers: int = 4
+    """Layers of actor, critic, temporal-distance and ensemble MLPs."""
+    horizon: int = 15
+    """Imagination horizon for policy training."""
+    discount: float = 0.99
+    lam: float = 0.95
+    """Lambda of the lambda-returns."""
+    actor_lr: float = 8e-5
+    critic_lr: float = 8e-5
+    actor_entropy: float = 1e-4
+    """Entropy bonus of both actors."""
+    slow_target_every: int = 100
+    """Updates between copies of the critic into its slow target."""
+    grad_clip: float = 100.0
+    td_lr: float = 8e-5
+    """Learning rate of the temporal-distance network D."""
+    td_positives: int = 256
+    """Positive pairs (i <= j within one imagined rollout) per D update."""
+    td_negative_factor: float = 0.0
+    """Negative pairs (different rollouts) per D update, as a fraction of the positives."""
+    ensemble: int = 10
+    """Heads of the Plan2Explore disagreement ensemble."""
+    ensemble_lr: float = 3e-4
+
+
+@dataclass
+class GoExploreConfig:
+    """When the achiever hands over to the explorer inside a Go-Explore episode."""
+
+    goal_steps: int = 25
+    """T_G: the most steps the achiever acts before the explorer takes over."""
+    subgoal_threshold: float = 5.0
+    """Hand over early once D says the goal is within this many steps."""
+
+
+@dataclass
+class PlannerConfig:
+    """PEG goal search (CEM or MPPI over the goal space)."""
+
+    kind: Literal["cem", "mppi"] = "cem"
+    samples: int = 500
+    iterations: int = 5
+    horizon: int = 25
+    """Steps of the imagined achiever rollout toward each candidate goal."""
+    elite_fraction: float = 0.2
+    """CEM: fraction of candidates refitted to."""
+    mppi_gamma: float = 2.0
+    """MPPI: softmax temperature on the fitness."""
+    init_mean: tuple[float, ...] | None = (0.0, 0.0)
+    """Initial Gaussian mean; None = the current observation."""
+    init_std: float = 4.0
+    research_every: int = 50
+    """Episodes between goal searches; goals in between are samples of the stored Gaussian."""
+    last_returns: int = 0
+    """Fitness uses only the last N lambda-returns of the rollout (0 = all)."""
+
+
+@dataclass
+class NoveltyConfig:
+    """Novelty-Search goal picker (paper section 4.2, Algorithm 1)."""
+
+    buffer_size: int = 10_000
+    full_policy: Literal["fifo", "reset"] = "fifo"
+    candidates: int = 10
+    """|X|: points drawn per generation."""
+    neighbors: int = 5
+    """k of the k-nearest-neighbour novelty score."""
+    generations: int = 2
+    scope_shrink: float = 0.5
+    """Each generation's scope is this fraction of the previous one, centred on the best point."""
+    add_reached: bool = False
+    """Also add the states the agent reached to the buffer."""
+
+
+@dataclass
+class Config:
+    """Everything a run needs. Every field is settable from the command line."""
+
+    env: str = "pointmaze"
+    """Environment name (see `peg envs`)."""
+    preset: tuple[str, ...] = ("cpu",)
+    """Budget presets applied in order after the environment preset: debug, cpu, paper."""
+    logdir: str = "runs/pointmaze-peg"
+    """Run directory; rerunning with the same logdir resumes."""
+    method: str = "peg"
+    """peg, novelty, mega, skewfit, lexa or p2e: sets picker and schedule together."""
+    picker: str | None = None
+    """Override the method's goal picker."""
+    schedule: str | None = None
+    """Override the method's episode schedule."""
+    steps: int = 400_000
+    """Environment steps to train for."""
+    seed: int = 0
+    device: Literal["auto", "cpu", "cuda"] = "auto"
+    precision: Literal["auto", "fp32", "bf16"] = "auto"
+    """auto = bf16 autocast where the hardware supports it, float32 otherwise."""
+    envs: int = 1
+    """Environments collected in parallel (batched policy inference)."""
+    prefill: int = 5_000
+    """Random-action environment steps before training."""
+    pretrain: int = 100
+    """Updates right after prefill."""
+    train_every: int = 5
+    """Environment steps per update (an update = one uniform batch and one recent batch)."""
+    batch: int = 45
+    """Sequences per batch."""
+    seq_len: int = 50
+    """Steps per sequence."""
+    recent_window: int = 0
+    """Episodes the recent batch samples from (0 = all, i.e. a second uniform batch)."""
+    recent_batch: bool = True
+    """Train on an extra batch from the recent episodes each update."""
+    replay_capacity: int = 2_000_000
+    """Replay capacity in steps."""
+    eval_every: int = 200
+    """Training episodes between evaluations."""
+    eval_episodes: int = 1
+    """Episodes per evaluation goal."""
+    checkpoint_every: int = 50
+    """Training episodes between checkpoints."""
+    log_every: int = 10
+    """Training episodes between metric log events."""
+    progress: bool = True
+    """Show a progress bar."""
+    force_config: bool = False
+    """Allow resuming a run directory whose saved config differs from this one."""
+    model: ModelConfig = field(default_factory=ModelConfig)
+    behavior: BehaviorConfig = field(default_factory=BehaviorConfig)
+    go_explore: GoExploreConfig = field(default_factory=GoExploreConfig)
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
+    novelty: NoveltyConfig = field(default_factory=NoveltyConfig)
+
+
+# Fields that may differ between the saved config and a resumed run without --force-config.
+RESUMABLE_CHANGES = frozenset({"steps", "force_config", "progress", "device"})
+
+METHODS: dict[str, tuple[str, str]] = {
+    "peg": ("peg", "go-explore"),
+    "novelty": ("novelty", "go-explore"),
+    "mega": ("mega", "go-explore"),
+    "skewfit": ("skewfit", "go-explore"),
+    "lexa": ("replay", "lexa"),
+    "p2e": ("replay", "p2e"),
+}
+
+ENV_PRESETS: dict[str, dict[str, Any]] = {
+    "pointmaze": {
+        "behavior.actor_entropy": 1e-4,
+        "behavior.td_negative_factor": 0.0,
+        "go_explore.goal_steps": 25,
+        "go_explore.subgoal_threshold": 5.0,
+        "planner.kind": "cem",
+        "planner.samples": 500,
+        "planner.horizon": 25,
+        "planner.init_mean": (0.0, 0.0),
+        "planner.init_std": 4.0,
+        "recent_window": 0,
+        "replay_capacity": 2_000_000,
+        "eval_every": 200,
+        "eval_episodes": 1,
+    },
+}
+ENV_PRESETS["pointmaze-pixel"] = dict(ENV_PRESETS["pointmaze"])
+
+BUDGET_PRESETS: dict[str, dict[str, Any]] = {
+    # The original's sizes and schedule (PEG_FACTS sections 1-3).
+    "paper": {},
+    # Chosen by measurement on a 2-core CPU (docs/results/pointmaze.md): real PEG, smaller nets and
+    # batches, the same algorithm.
+    "cpu": {
+        "model.deter": 128,
+        "model.stoch": 32,
+        "model.hidden": 128,
+        "model.units": 256,
+        "behavior.units": 256,
+        "behavior.layers": 3,
+        "behavior.ensemble": 5,
+        "batch": 16,
+        "seq_len": 50,
+        "train_every": 10,
+        "recent_batch": False,
+        "envs": 4,
+        "prefill": 2_500,
+        "planner.samples": 300,
+        "eval_every": 100,
+    },
+    # Tiny sizes for tests: seconds, not minutes. Still the whole algorithm.
+    "debug": {
+        "model.deter": 16,
+        "model.stoch": 8,
+        "model.hidden": 16,
+        "model.units": 32,
+        "model.layers": 2,
+        "behavior.units": 32,
+        "behavior.layers": 2,
+        "behavior.horizon": 5,
+        "behavior.ensemble": 3,
+        "behavior.td_positives": 32,
+        "batch": 4,
+        "seq_len": 10,
+        "train_every": 25,
+        "envs": 2,
+        "prefill": 200,
+        "pretrain": 3,
+        "steps": 600,
+        "planner.samples": 20,
+        "planner.iterations": 2,
+        "planner.horizon": 5,
+        "planner.research_every": 3,
+        "novelty.buffer_size": 50,
+        "eval_every": 6,
+        "checkpoint_every": 2,
+        "log_every": 2,
+    },
+}
+
+
+def _set_field(cfg: Any, dotted: str, value: Any) -> None:
+    *parents, name = dotted.split(".")
+    target = cfg
+    for part in parents:
+        target = getattr(target, part)
+    if name not in {f.name for f in dataclasses.fields(target)}:
+        raise ConfigError(f"unknown config field {dotted!r}")
+    setattr(target, name, value)
+
+
+def base_config(env: str, presets: tuple[str, ...]) -> Config:
+    """Defaults, then the environment preset, then the budget presets in order."""
+    from peg.envs.registry import env_names
+
+    if env not in env_names():
+        raise UnknownNameError(f"unknown env {env!r}; valid choices: {', '.join(env_names())}")
+    cfg = Config(env=env, preset=tuple(presets))
+    for key, value in ENV_PRESETS.get(env, {}).items():
+        _set_field(cfg, key, value)
+    for name in presets:
+        if name not in BUDGET_PRESETS:
+            raise UnknownNameError(
+                f"unknown preset {name!r}; valid choices: {', '.join(BUDGET_PRESETS)}"
+            )
+        for key, value in BUDGET_PRESETS[name].items():
+            _set_field(cfg, key, value)
+    cfg.logdir = f"runs/{env}-{cfg.method}"
+    return cfg
+
+
+def picker_and_schedule(cfg: Config) -> tuple[str, str]:
+    """The goal picker and episode schedule a config asks for (method, then overrides)."""
+    if cfg.method not in METHODS:
+        raise UnknownNameError(
+            f"unknown method {cfg.method!r}; valid choices: {', '.join(METHODS)}"
+        )
+    picker, schedule = METHODS[cfg.method]
+    return cfg.picker or picker, cfg.schedule or schedule
+
+
+def validate(cfg: Config) -> None:
+    """Reject values no run can use, with one line naming the value and what is allowed."""
+    positive = {
+        "steps": cfg.steps,
+        "envs": cfg.envs,
+        "batch": cfg.batch,
+        "seq_len": cfg.seq_len,
+        "train_every": cfg.train_every,
+        "replay_capacity": cfg.replay_capacity,
+        "eval_every": cfg.eval_every,
+        "eval_episodes": cfg.eval_episodes,
+        "checkpoint_every": cfg.checkpoint_every,
+        "log_every": cfg.log_every,
+        "model.deter": cfg.model.deter,
+        "model.stoch": cfg.model.stoch,
+        "model.units": cfg.model.units,
+        "behavior.units": cfg.behavior.units,
+        "behavior.horizon": cfg.behavior.horizon,
+        "behavior.ensemble": cfg.behavior.ensemble,
+        "planner.samples": cfg.planner.samples,
+        "planner.iterations": cfg.planner.iterations,
+        "planner.horizon": cfg.planner.horizon,
+        "planner.research_every": cfg.planner.research_every,
+        "novelty.buffer_size": cfg.novelty.buffer_size,
+        "novelty.candidates": cfg.novelty.candidates,
+        "novelty.neighbors": cfg.novelty.neighbors,
+        "novelty.generations": cfg.novelty.generations,
+    }
+    for name, value in positive.items():
+        if value <= 0:
+            raise ConfigError(f"{name} must be a positive integer, got {value}")
+    for name, value in {"prefill": cfg.prefill, "pretrain": cfg.pretrain}.items():
+        if value < 0:
+            raise ConfigError(f"{name} must be >= 0, got {value}")
+    if cfg.behavior.ensemble < 2:
+        raise ConfigError(f"behavior.ensemble needs at least 2 heads, got {cfg.behavior.ensemble}")
+    for name, value in {
+        "behavior.discount": cfg.behavior.discount,
+        "behavior.lam": cfg.behavior.lam,
+        "model.kl_balance": cfg.model.kl_balance,
+        "planner.elite_fraction": cfg.planner.elite_fraction,
+        "novelty.scope_shrink": cfg.novelty.scope_shrink,
+    }.items():
+        if not 0.0 < value <= 1.0:
+            raise ConfigError(f"{name} must be in (0, 1], got {value}")
+    if cfg.novelty.neighbors > cfg.novelty.buffer_size:
+        raise ConfigError(
+            f"novelty.neighbors ({cfg.novelty.neighbors}) must not exceed "
+            f"novelty.buffer_size ({cfg.novelty.buffer_size})"
+        )
+    picker_and_schedule(cfg)
+
+
+def to_dict(cfg: Config) -> dict[str, Any]:
+    """A plain nested dict (tuples as lists) for YAML."""
+
+    def plain(value: Any) -> Any:
+        if isinstance(value, tuple | list):
+            return [plain(v) for v in value]
+        if isinstance(value, dict):
+            return {k: plain(v) for k, v in value.items()}
+        return value
+
+    return plain(dataclasses.asdict(cfg))
+
+
+def from_dict(data: dict[str, Any]) -> Config:
+    """Rebuild a Config from `to_dict` output; unknown or mistyped fields raise ConfigError."""
+    if not isinstance(data, dict):
+        raise ConfigError(f"config must be a mapping, got {type(data).__name__}")
+
+    def build(cls: type, values: dict[str, Any], prefix: str) -> Any:
+        if not isinstance(values, dict):
+            raise ConfigError(f"config section {prefix or 'root'!r} must be a mapping")
+        known = {f.name: f for f in dataclasses.fields(cls)}
+        unknown = set(values) - set(known)
+        if unknown:
+            raise ConfigError(f"unknown config field {prefix + sorted(unknown)[0]!r}")
+        kwargs = {}
+        default = cls()
+        for name, value in values.items():
+            current = getattr(default, name)
+            if dataclasses.is_dataclass(current):
+                kwargs[name] = build(type(current), value, f"{prefix}{name}.")
+            elif isinstance(current, tuple) or (name == "init_mean" and isinstance(value, list)):
+                kwargs[name] = tuple(value) if isinstance(value, list) else value
+            else:
+                kwargs[name] = value
+        return cls(**kwargs)
+
+    return build(Config, data, "")
+
+
+def diff(a: Config, b: Config) -> dict[str, tuple[Any, Any]]:
+    """Fields whose values differ, as {dotted name: (a, b)}."""
+
+    def flat(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+        out = {}
+        for k, v in d.items():
+            if isinstance(v, dict):
+                out.update(flat(v, f"{prefix}{k}."))
+            else:
+                out[prefix + k] = v
+        return out
+
+    fa, fb = flat(to_dict(a)), flat(to_dict(b))
+    return {k: (fa.get(k), fb.get(k)) for k in sorted(set(fa) | set(fb)) if fa.get(k) != fb.get(k)}

@@ -1,0 +1,47 @@
+"""The goal-conditioned environment interface every peg environment implements."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+
+class GoalEnv(gym.Env):
+    """A `gymnasium.Env` with goals.
+
+    Observations are dicts: the agent's input under ``"state"`` (float32 vector) or ``"image"``
+    (uint8 HxWx3) and ``"goal"`` of the same kind. Goals live in a *goal space* of underlying
+    state vectors with bounds ``goal_low``/``goal_high``; ``reset(options={"goal": g})`` sets the
+    episode's goal from such a vector (a random evaluation goal when none is given). ``info`` always
+    carries ``"state"`` (the underlying state vector, also for pixel variants) and ``"success"``.
+    """
+
+    obs_key: str  # "state" or "image"
+    episode_length: int
+    goal_low: np.ndarray
+    goal_high: np.ndarray
+
+    def eval_goals(self) -> np.ndarray:
+        """The fixed evaluation goals, shape (num_goals, goal_dim), in the paper's order."""
+        raise NotImplementedError
+
+    def success(self, state: np.ndarray, goal: np.ndarray) -> bool:
+        """Whether the underlying ``state`` achieves the goal-space vector ``goal``."""
+        raise NotImplementedError
+
+    def goal_observation(self, goal: np.ndarray) -> np.ndarray:
+        """The observation-kind version of a goal-space vector (itself for state envs, an image
+        for pixel envs)."""
+        raise NotImplementedError
+
+    def state_to_goal(self, state: np.ndarray) -> np.ndarray:
+        """Map an underlying state to the goal space (identity where G = S)."""
+        return np.asarray(state, dtype=np.float32)
+
+    @staticmethod
+    def goal_from_options(options: dict[str, Any] | None) -> np.ndarray | None:
+        if options and options.get("goal") is not None:
+            return np.asarray(options["goal"], dtype=np.float32)
+        return None

@@ -1,0 +1,113 @@
+"""Small network pieces: MLPs, a LayerNorm GRU cell, a batched ensemble and a truncated normal."""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+
+
+def mlp(inp: int, out: int, units: int, layers: int, out_act: bool = False) -> nn.Sequential:
+    """`layers` hidden ELU layers of `units`, then a linear output (ELU too when `out_act`)."""
+    mods: list[nn.Module] = []
+    size = inp
+    for _ in range(layers):
+        mods += [nn.Linear(size, units), nn.ELU()]
+        size = units
+    mods.append(nn.Linear(size, out))
+    if out_act:
+        mods.append(nn.ELU())
+    return nn.Sequential(*mods)
+
+
+class LayerNormGRUCell(nn.Module):
+    """GRU cell with LayerNorm on the gate pre-activations (DreamerV2's cell, update bias -1)."""
+
+    def __init__(self, inp: int, size: int) -> None:
+        super().__init__()
+        self.linear = nn.Linear(inp + size, 3 * size, bias=False)
+        self.norm = nn.LayerNorm(3 * size)
+
+    def forward(self, x: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
+        parts = self.norm(self.linear(torch.cat([x, h], -1)))
+        reset, cand, update = parts.chunk(3, -1)
+        reset = torch.sigmoid(reset)
+        cand = torch.tanh(reset * cand)
+        update = torch.sigmoid(update - 1.0)
+        return update * cand + (1.0 - update) * h
+
+
+class EnsembleMLP(nn.Module):
+    """K independent MLPs evaluated with one batched matrix product per layer."""
+
+    def __init__(self, heads: int, inp: int, out: int, units: int, layers: int) -> None:
+        super().__init__()
+        sizes = [inp] + [units] * layers + [out]
+        self.weights = nn.ParameterList()
+        self.biases = nn.ParameterList()
+        for a, b in zip(sizes[:-1], sizes[1:], strict=True):
+            w = torch.empty(heads, a, b)
+            for k in range(heads):  # same init as nn.Linear, per head
+                nn.init.kaiming_uniform_(w[k].T, a=math.sqrt(5))
+            self.weights.append(nn.Parameter(w))
+            self.biases.append(nn.Parameter(torch.empty(heads, 1, b).uniform_(-1, 1) / math.sqrt(a)))
+        self.heads = heads
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """x: (N, inp) shared by all heads, or (K, N, inp). Returns (K, N, out)."""
+        if x.dim() == 2:
+            x = x.unsqueeze(0).expand(self.heads, -1, -1)
+        last = len(self.weights) - 1
+        for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+            x = torch.baddbmm(b, x, w)
+            if i < last:
+                x = nn.functional.elu(x)
+        return x
+
+
+def sigmoid_std(x: torch.Tensor, min_std: float = 0.1) -> torch.Tensor:
+    """Dreamer's positive std parameterisation: 2 * sigmoid(x / 2) + min_std."""
+    return 2.0 * torch.sigmoid(x / 2.0) + min_std
+
+
+_SQRT2 = math.sqrt(2.0)
+
+
+def _ndtr(x: torch.Tensor) -> torch.Tensor:
+    return 0.5 * (1.0 + torch.erf(x / _SQRT2))
+
+
+class TruncatedNormal:
+    """Normal(loc, scale) truncated to [low, high] with reparameterised samples (inverse CDF)."""
+
+    def __init__(
+        self, loc: torch.Tensor, scale: torch.Tensor, low: float = -1.0, high: float = 1.0
+    ) -> None:
+        self.loc, self.scale, self.low, self.high = loc, scale, low, high
+        self._alpha = (low - loc) / scale
+        self._beta = (high - loc) / scale
+        self._cdf_a = _ndtr(self._alpha)
+        self._z = (_ndtr(self._beta) - self._cdf_a).clamp_min(1e-6)
+
+    def rsample(self) -> torch.Tensor:
+        u = torch.rand_like(self.loc)
+        p = (self._cdf_a + u * self._z).clamp(1e-6, 1 - 1e-6)
+        x = self.loc + self.scale * _SQRT2 * torch.erfinv(2 * p - 1)
+        return x.clamp(self.low + 1e-6, self.high - 1e-6)
+
+    def mode(self) -> torch.Tensor:
+        return self.loc.clamp(self.low, self.high)
+
+    def entropy(self) -> torch.Tensor:
+        """Entropy per dimension (closed form)."""
+
+        def pdf(v: torch.Tensor) -> torch.Tensor:
+            return torch.exp(-0.5 * v * v) / math.sqrt(2 * math.pi)
+
+        a, b = self._alpha, self._beta
+        return (
+            math.log(math.sqrt(2 * math.pi * math.e))
+            + torch.log(self.scale * self._z)
+            + (a * pdf(a) - b * pdf(b)) / (2 * self._z)
+        )

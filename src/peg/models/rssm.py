@@ -1,0 +1,119 @@
+"""Recurrent state-space model with a continuous Gaussian stochastic state."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+from peg.models.nets import LayerNormGRUCell, sigmoid_std
+
+
+@dataclass
+class State:
+    """An RSSM state; every tensor has the same leading batch shape."""
+
+    stoch: torch.Tensor
+    deter: torch.Tensor
+    mean: torch.Tensor
+    std: torch.Tensor
+
+    def feat(self) -> torch.Tensor:
+        return torch.cat([self.stoch, self.deter], -1)
+
+    def detach(self) -> State:
+        return State(*(t.detach() for t in (self.stoch, self.deter, self.mean, self.std)))
+
+    def map(self, fn) -> State:  # noqa: ANN001 - any tensor -> tensor function
+        return State(fn(self.stoch), fn(self.deter), fn(self.mean), fn(self.std))
+
+    @staticmethod
+    def stack(states: list[State], dim: int) -> State:
+        return State(
+            *(
+                torch.stack([getattr(s, k) for s in states], dim)
+                for k in ("stoch", "deter", "mean", "std")
+            )
+        )
+
+
+class RSSM(nn.Module):
+    """h_t = GRU(h_{t-1}, [z_{t-1}, a_t]); prior p(z_t | h_t); posterior q(z_t | h_t, e_t)."""
+
+    def __init__(self, action_dim: int, embed_dim: int, deter: int, stoch: int, hidden: int):
+        super().__init__()
+        self.deter_size, self.stoch_size = deter, stoch
+        self.img_in = nn.Sequential(nn.Linear(stoch + action_dim, hidden), nn.ELU())
+        self.cell = LayerNormGRUCell(hidden, deter)
+        self.prior_net = nn.Sequential(
+            nn.Linear(deter, hidden), nn.ELU(), nn.Linear(hidden, 2 * stoch)
+        )
+        self.post_net = nn.Sequential(
+            nn.Linear(deter + embed_dim, hidden), nn.ELU(), nn.Linear(hidden, 2 * stoch)
+        )
+
+    @property
+    def feat_size(self) -> int:
+        return self.deter_size + self.stoch_size
+
+    def initial(self, batch: int, device: torch.device) -> State:
+        z = torch.zeros(batch, self.stoch_size, device=device)
+        return State(z, torch.zeros(batch, self.deter_size, device=device), z, torch.ones_like(z))
+
+    def _dist_state(self, stats: torch.Tensor, deter: torch.Tensor, sample: bool) -> State:
+        mean, std = stats.float().chunk(2, -1)
+        std = sigmoid_std(std)
+        stoch = mean + std * torch.randn_like(mean) if sample else mean
+        return State(stoch, deter, mean, std)
+
+    def img_step(self, prev: State, action: torch.Tensor, sample: bool = True) -> State:
+        """One prior step: the next state imagined from the previous state and an action."""
+        x = self.img_in(torch.cat([prev.stoch, action], -1))
+        deter = self.cell(x, prev.deter).float()
+        return self._dist_state(self.prior_net(deter), deter, sample)
+
+    def obs_step(
+        self, prev: State, action: torch.Tensor, embed: torch.Tensor, sample: bool = True
+    ) -> tuple[State, State]:
+        """(posterior, prior) after taking `action` and observing `embed`."""
+        prior = self.img_step(prev, action, sample)
+        stats = self.post_net(torch.cat([prior.deter, embed], -1))
+        return self._dist_state(stats, prior.deter, sample), prior
+
+    def observe(
+        self, embed: torch.Tensor, action: torch.Tensor, is_first: torch.Tensor, start: State
+    ) -> tuple[State, State]:
+        """Filter a (B, T) sequence. `is_first` resets the state to zeros at episode starts."""
+        posts, priors = [], []
+        state = start
+        for t in range(embed.shape[1]):
+            keep = (~is_first[:, t]).float().unsqueeze(-1)
+            state = state.map(lambda x, k=keep: x * k)
+            post, prior = self.obs_step(state, action[:, t] * keep, embed[:, t])
+            posts.append(post)
+            priors.append(prior)
+            state = post
+        return State.stack(posts, 1), State.stack(priors, 1)
+
+    def imagine(self, start: State, policy, horizon: int) -> tuple[State, torch.Tensor]:  # noqa: ANN001
+        """Roll `policy(feat) -> action` forward for `horizon` prior steps.
+
+        Returns the states (horizon + 1, N, ...) including the start, and the actions
+        (horizon, N, A) taken from states 0..horizon-1.
+        """
+        states, actions = [start], []
+        state = start
+        for _ in range(horizon):
+            action = policy(state.feat())
+            state = self.img_step(state, action)
+            states.append(state)
+            actions.append(action)
+        return State.stack(states, 0), torch.stack(actions, 0)
+
+
+def kl_normal(mean_a, std_a, mean_b, std_b) -> torch.Tensor:  # noqa: ANN001
+    """KL(N_a || N_b) summed over the last dimension."""
+    var_ratio = (std_a / std_b) ** 2
+    t1 = ((mean_a - mean_b) / std_b) ** 2
+    return 0.5 * (var_ratio + t1 - 1.0 - torch.log(var_ratio)).sum(-1)
