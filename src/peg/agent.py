@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -11,8 +12,21 @@ from peg.behavior.achiever import Achiever
 from peg.behavior.explorer import Explorer
 from peg.config import Config
 from peg.device import autocast
+from peg.envs.base import GoalEnv
 from peg.models.rssm import State
 from peg.models.world_model import ObsSpec, WorldModel
+
+
+def obs_spec(env: GoalEnv) -> ObsSpec:
+    """What the world model sees of an environment's observations and actions."""
+    space = env.observation_space[env.obs_key]
+    return ObsSpec(
+        kind=env.obs_key,
+        shape=tuple(space.shape),
+        low=np.asarray(space.low, np.float32),
+        high=np.asarray(space.high, np.float32),
+        action_dim=int(env.action_space.shape[0]),
+    )
 
 
 @dataclass
@@ -38,7 +52,7 @@ class Agent(nn.Module):
             self.wm.parameters(), m.lr, eps=m.eps, weight_decay=m.weight_decay
         )
 
-    def autocast(self):  # noqa: ANN201
+    def autocast(self):
         return autocast(self.device, self.precision)
 
     # ----------------------------------------------------------------------------- training
@@ -77,17 +91,17 @@ class Agent(nn.Module):
             torch.zeros(batch, self.spec.action_dim, device=self.device),
         )
 
-    def to_tensor(self, obs) -> torch.Tensor:  # noqa: ANN001 - numpy array
+    def to_tensor(self, obs) -> torch.Tensor:
         return torch.as_tensor(obs, device=self.device)
 
     @torch.no_grad()
-    def encode_goal(self, goal_obs) -> torch.Tensor:  # noqa: ANN001 - numpy array
+    def encode_goal(self, goal_obs) -> torch.Tensor:
         """Encoder embedding of goal observations (N, ...)."""
         with self.autocast():
             return self.wm.encode(self.to_tensor(goal_obs)).float()
 
     @torch.no_grad()
-    def observe(self, state: PolicyState, obs, is_first) -> State:  # noqa: ANN001
+    def observe(self, state: PolicyState, obs, is_first) -> State:
         """Posterior latent after seeing `obs` (N, ...); `is_first` (N,) resets the latent."""
         keep = (~self.to_tensor(is_first).bool()).float().unsqueeze(-1)
         prev = state.latent.map(lambda x: x * keep)

@@ -16,7 +16,9 @@ def pick_device(name: str) -> torch.device:
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     if name == "cuda" and not torch.cuda.is_available():
-        raise ConfigError("device 'cuda' requested but no CUDA device is available; use cpu or auto")
+        raise ConfigError(
+            "device 'cuda' requested but no CUDA device is available; use cpu or auto"
+        )
     if name not in ("cpu", "cuda"):
         raise ConfigError(f"unknown device {name!r}; valid choices: auto, cpu, cuda")
     return torch.device(name)

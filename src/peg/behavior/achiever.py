@@ -93,7 +93,10 @@ class Achiever(nn.Module):
         states, _, entropy = self.ac.imagine(wm.rssm, start, goal_embed, self.cfg.horizon)
         with frozen(wm, self.distance):
             rewards = self.reward(wm, states, goal_embed)
-        metrics = {f"achiever/{k}": v for k, v in self.ac.update(states, entropy, rewards, goal_embed).items()}
+        metrics = {
+            f"achiever/{k}": v
+            for k, v in self.ac.update(states, entropy, rewards, goal_embed).items()
+        }
         with torch.no_grad():
             embeds = wm.embed_head(states.feat().detach())
         metrics.update(self.distance.update(embeds))

@@ -59,4 +59,6 @@ class Explorer(nn.Module):
         states, actions, entropy = self.ac.imagine(wm.rssm, start, None, self.cfg.horizon)
         with frozen(self.disagreement):
             rewards = self.reward(states, actions)
-        return {f"explorer/{k}": v for k, v in self.ac.update(states, entropy, rewards, None).items()}
+        return {
+            f"explorer/{k}": v for k, v in self.ac.update(states, entropy, rewards, None).items()
+        }

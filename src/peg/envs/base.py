@@ -36,6 +36,11 @@ class GoalEnv(gym.Env):
         for pixel envs)."""
         raise NotImplementedError
 
+    def set_goal(self, goal: np.ndarray) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        """Replace the current episode's goal without moving the agent; returns (obs, info).
+        The driver uses it to pick a goal after seeing the first observation of an episode."""
+        raise NotImplementedError
+
     def state_to_goal(self, state: np.ndarray) -> np.ndarray:
         """Map an underlying state to the goal space (identity where G = S)."""
         return np.asarray(state, dtype=np.float32)

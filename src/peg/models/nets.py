@@ -51,7 +51,9 @@ class EnsembleMLP(nn.Module):
             for k in range(heads):  # same init as nn.Linear, per head
                 nn.init.kaiming_uniform_(w[k].T, a=math.sqrt(5))
             self.weights.append(nn.Parameter(w))
-            self.biases.append(nn.Parameter(torch.empty(heads, 1, b).uniform_(-1, 1) / math.sqrt(a)))
+            self.biases.append(
+                nn.Parameter(torch.empty(heads, 1, b).uniform_(-1, 1) / math.sqrt(a))
+            )
         self.heads = heads
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:

@@ -25,7 +25,7 @@ class State:
     def detach(self) -> State:
         return State(*(t.detach() for t in (self.stoch, self.deter, self.mean, self.std)))
 
-    def map(self, fn) -> State:  # noqa: ANN001 - any tensor -> tensor function
+    def map(self, fn) -> State:
         return State(fn(self.stoch), fn(self.deter), fn(self.mean), fn(self.std))
 
     @staticmethod
@@ -96,7 +96,7 @@ class RSSM(nn.Module):
             state = post
         return State.stack(posts, 1), State.stack(priors, 1)
 
-    def imagine(self, start: State, policy, horizon: int) -> tuple[State, torch.Tensor]:  # noqa: ANN001
+    def imagine(self, start: State, policy, horizon: int) -> tuple[State, torch.Tensor]:
         """Roll `policy(feat) -> action` forward for `horizon` prior steps.
 
         Returns the states (horizon + 1, N, ...) including the start, and the actions
@@ -112,7 +112,7 @@ class RSSM(nn.Module):
         return State.stack(states, 0), torch.stack(actions, 0)
 
 
-def kl_normal(mean_a, std_a, mean_b, std_b) -> torch.Tensor:  # noqa: ANN001
+def kl_normal(mean_a, std_a, mean_b, std_b) -> torch.Tensor:
     """KL(N_a || N_b) summed over the last dimension."""
     var_ratio = (std_a / std_b) ** 2
     t1 = ((mean_a - mean_b) / std_b) ** 2

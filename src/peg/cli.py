@@ -1,0 +1,139 @@
+"""The `peg` command line: train, eval, envs."""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from peg.errors import PegError
+
+USAGE = """usage: peg COMMAND [ARGS]
+
+commands:
+  train   train an agent (default: vector PEG on Point Maze, cpu preset); rerun to resume
+  eval    evaluate the latest checkpoint of a run directory: peg eval --logdir DIR
+  envs    list the environments
+
+`peg COMMAND --help` lists a command's options."""
+
+
+def _pre_parse(args: Sequence[str]) -> argparse.Namespace:
+    """The fields that select presets, read before the full config is parsed."""
+    pre = argparse.ArgumentParser(add_help=False)
+    pre.add_argument("--env", default="pointmaze")
+    pre.add_argument("--preset", nargs="+", default=["cpu"])
+    pre.add_argument("--method", default="peg")
+    pre.add_argument("--logdir", default=None)
+    known, _ = pre.parse_known_args(list(args))
+    return known
+
+
+def parse_train_config(args: Sequence[str]):
+    """Defaults, environment preset, budget presets, then every command-line override."""
+    import tyro
+
+    from peg import config as config_lib
+
+    known = _pre_parse(args)
+    default = config_lib.base_config(known.env, tuple(known.preset))
+    default.method = known.method
+    default.logdir = known.logdir or f"runs/{known.env}-{known.method}"
+    if "-h" in args or "--help" in args:
+        return tyro.cli(config_lib.Config, default=default, args=list(args), prog="peg train")
+    stderr = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(stderr):
+            cfg = tyro.cli(config_lib.Config, default=default, args=list(args), prog="peg train")
+    except SystemExit as e:
+        raise PegError(_tyro_error(stderr.getvalue())) from e
+    config_lib.validate(cfg)
+    return cfg
+
+
+def _tyro_error(text: str) -> str:
+    """Condense tyro's boxed parse error into one line."""
+    lines = [ln.strip(" │╭╮╰╯─") for ln in text.splitlines()]
+    lines = [
+        ln for ln in lines if ln and not ln.startswith(("For full helptext", "Usage", "usage"))
+    ]
+    return " ".join(" ".join(lines).split()) or "invalid arguments (see peg train --help)"
+
+
+def cmd_train(args: Sequence[str]) -> int:
+    cfg = parse_train_config(args)
+    from peg.run.trainer import Trainer
+
+    result = Trainer(cfg).train()
+    if result:
+        print(
+            json.dumps({"success_mean": result["success_mean"], "env_steps": result["env_steps"]})
+        )
+    return 0
+
+
+def cmd_eval(args: Sequence[str]) -> int:
+    parser = argparse.ArgumentParser(
+        prog="peg eval", description="Evaluate a run's latest checkpoint."
+    )
+    parser.add_argument("--logdir", required=True, help="run directory")
+    parser.add_argument("--episodes", type=int, default=None, help="episodes per goal")
+    parser.add_argument("--seed", type=int, default=0)
+    ns = parser.parse_args(list(args))
+    from peg.run.evaluate import evaluate_run
+
+    print(json.dumps(evaluate_run(Path(ns.logdir), ns.episodes, ns.seed)))
+    return 0
+
+
+def cmd_envs(args: Sequence[str]) -> int:
+    argparse.ArgumentParser(prog="peg envs", description="List the environments.").parse_args(
+        list(args)
+    )
+    from rich.console import Console
+    from rich.table import Table
+
+    from peg.envs.registry import describe_envs
+
+    table = Table("name", "observation", "action space", "episode length", "eval goals", "extra")
+    for row in describe_envs():
+        table.add_row(
+            row["name"],
+            row["obs_kind"],
+            row["action_space"],
+            str(row["episode_length"]),
+            str(row["num_eval_goals"]),
+            row["extra"] or "-",
+        )
+    Console(width=120).print(table)
+    return 0
+
+
+COMMANDS = {"train": cmd_train, "eval": cmd_eval, "envs": cmd_envs}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] in ("-h", "--help"):
+        print(USAGE)
+        return 0 if argv else 2
+    command, rest = argv[0], argv[1:]
+    if command not in COMMANDS:
+        print(
+            f"peg: error: unknown command {command!r}; valid choices: {', '.join(COMMANDS)}",
+            file=sys.stderr,
+        )
+        return 2
+    try:
+        return COMMANDS[command](rest)
+    except PegError as e:
+        print(f"peg: error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,34 @@
+"""PEG's goal fitness: the explorer's expected value along the achiever's imagined path."""
+
+from __future__ import annotations
+
+import torch
+
+from peg.agent import Agent
+from peg.behavior.actor_critic import lambda_returns
+from peg.models.rssm import State
+
+
+@torch.no_grad()
+def peg_fitness(
+    agent: Agent, start: State, goal_embed: torch.Tensor, horizon: int, last_returns: int = 0
+) -> torch.Tensor:
+    """Fitness (N,) of N goal embeddings from one start latent (batch 1).
+
+    The achiever is imagined going to each goal for `horizon` steps; the fitness is the sum of
+    the lambda-returns of the explorer's intrinsic reward along that rollout, bootstrapped with
+    the explorer's slow critic (only the last `last_returns` of them when > 0).
+    """
+    n = goal_embed.shape[0]
+    start = start.map(lambda x: x.expand(n, *x.shape[1:]))
+    cfg = agent.cfg.behavior
+    with agent.autocast():
+        states, actions = agent.wm.rssm.imagine(
+            start, lambda feat: agent.achiever.ac.act(feat, goal_embed, sample=True), horizon
+        )
+        rewards = agent.explorer.reward(states, actions)
+        values = agent.explorer.ac.value(states.feat(), None, slow=True)
+    returns = lambda_returns(rewards.float(), values.float(), cfg.discount, cfg.lam)
+    if last_returns > 0:
+        returns = returns[-last_returns:]
+    return returns.sum(0)

@@ -1,0 +1,122 @@
+"""Runs batches of episodes in several environments at once with batched policy inference."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from peg.agent import Agent, PolicyState
+from peg.envs.base import GoalEnv
+from peg.models.rssm import State
+from peg.run.schedules import EpisodePlan
+
+# (env index, latent of its first observation (batch 1), underlying start state) -> goal
+GoalChooser = Callable[[int, State, np.ndarray], np.ndarray]
+
+
+@dataclass
+class HandOver:
+    """When the achiever gives way to the explorer (Go-Explore)."""
+
+    goal_steps: int
+    threshold: float
+
+
+def _stack(obs: Sequence[dict], key: str) -> np.ndarray:
+    return np.stack([o[key] for o in obs])
+
+
+def rollout(
+    envs: Sequence[GoalEnv],
+    agent: Agent | None,
+    plans: Sequence[EpisodePlan],
+    choose_goal: GoalChooser,
+    seeds: Sequence[int],
+    hand_over: HandOver | None = None,
+    sample: bool = True,
+    stop_on_success: bool = False,
+    rng: np.random.Generator | None = None,
+) -> list[dict[str, np.ndarray]]:
+    """One episode in each env, in lockstep; returns one replay-format episode dict per env.
+
+    With `agent=None` actions are uniformly random (prefill). Per-step keys: the observation key,
+    ``state`` (underlying), ``action``, ``is_first``, ``success``, ``achiever``; per-episode:
+    ``goal`` (goal-space vector).
+    """
+    n = len(envs)
+    key = envs[0].obs_key
+    first = [env.reset(seed=int(s)) for env, s in zip(envs, seeds, strict=True)]
+    obs = [o for o, _ in first]
+    act_dim = envs[0].action_space.shape[0]
+    if agent is not None:
+        latent = agent.observe(agent.initial(n), _stack(obs, key), np.ones(n, bool))
+    goals, infos = [], []
+    for i, env in enumerate(envs):
+        lat = latent.map(lambda x, i=i: x[i : i + 1]) if agent is not None else None
+        goal = np.asarray(choose_goal(i, lat, first[i][1]["state"]), np.float32)
+        o, info = env.set_goal(goal)
+        obs[i] = o
+        goals.append(goal)
+        infos.append(info)
+    steps: list[dict[str, list]] = [
+        {
+            "state": [infos[i]["state"]],
+            key: [obs[i][key]],
+            "action": [np.zeros(act_dim, np.float32)],
+            "is_first": [True],
+            "success": [bool(infos[i]["success"])],
+            "achiever": [plans[i].achiever_first],
+        }
+        for i in range(n)
+    ]
+    achiever = np.array([p.achiever_first for p in plans])
+    may_hand_over = np.array([p.hand_over for p in plans]) & (hand_over is not None)
+    live = np.ones(n, bool)
+    goal_embed = None
+    if agent is not None:
+        goal_embed = agent.encode_goal(_stack(obs, "goal"))
+    t = 0
+    while live.any():
+        if agent is not None:
+            if may_hand_over.any() and hand_over is not None:
+                dist = agent.goal_distance(latent, goal_embed).cpu().numpy()
+                switch = (
+                    achiever
+                    & may_hand_over
+                    & ((t >= hand_over.goal_steps) | (dist < hand_over.threshold))
+                )
+                achiever = achiever & ~switch
+            actions = agent.act(latent, goal_embed, torch.as_tensor(achiever), sample).cpu().numpy()
+        else:
+            rng = rng or np.random.default_rng()
+            actions = rng.uniform(-1, 1, (n, act_dim)).astype(np.float32)
+        for i in np.flatnonzero(live):
+            o, _, terminated, truncated, info = envs[i].step(actions[i])
+            obs[i] = o
+            rec = steps[i]
+            rec["state"].append(info["state"])
+            if key != "state":
+                rec[key].append(o[key])
+            rec["action"].append(actions[i])
+            rec["is_first"].append(False)
+            rec["success"].append(bool(info["success"]))
+            rec["achiever"].append(bool(achiever[i]))
+            if terminated or truncated or (stop_on_success and info["success"]):
+                live[i] = False
+        t += 1
+        if agent is not None and live.any():
+            latent = agent.observe(
+                PolicyState(latent, torch.as_tensor(actions, device=agent.device)),
+                _stack(obs, key),
+                np.zeros(n, bool),
+            )
+    episodes = []
+    for i in range(n):
+        ep = {k: np.asarray(v) for k, v in steps[i].items()}
+        ep["action"] = ep["action"].astype(np.float32)
+        ep["goal"] = goals[i]
+        episodes.append(ep)
+    return episodes

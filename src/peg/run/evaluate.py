@@ -1,0 +1,68 @@
+"""Evaluation: the deterministic achiever on the environment's fixed goal list."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from peg.agent import Agent, obs_spec
+from peg.envs.base import GoalEnv
+from peg.run.driver import rollout
+from peg.run.schedules import EpisodePlan
+
+ACHIEVER_ONLY = EpisodePlan(achiever_first=True, hand_over=False)
+
+
+def evaluate(
+    envs: Sequence[GoalEnv], agent: Agent, episodes: int, rng: np.random.Generator
+) -> dict[str, object]:
+    """Success per goal (mean over `episodes`, each the max over its steps) and their mean.
+
+    Evaluation episodes end on success. Goals run `len(envs)` at a time.
+    """
+    goals = envs[0].eval_goals()
+    jobs = [g for g in range(len(goals)) for _ in range(episodes)]
+    success = np.zeros(len(goals))
+    for start in range(0, len(jobs), len(envs)):
+        chunk = jobs[start : start + len(envs)]
+        eps = rollout(
+            envs[: len(chunk)],
+            agent,
+            [ACHIEVER_ONLY] * len(chunk),
+            lambda i, _lat, _state, chunk=chunk: goals[chunk[i]],
+            seeds=rng.integers(2**31, size=len(chunk)),
+            sample=False,
+            stop_on_success=True,
+        )
+        for g, ep in zip(chunk, eps, strict=True):
+            success[g] += float(ep["success"].any()) / episodes
+    return {
+        "success_mean": float(success.mean()),
+        "success_per_goal": [float(s) for s in success],
+        "goals": goals.tolist(),
+    }
+
+
+def evaluate_run(logdir: Path, episodes: int | None = None, seed: int = 0) -> dict[str, object]:
+    """Evaluate the latest checkpoint of a run directory without changing the directory."""
+    from peg.device import pick_device, resolve_precision
+    from peg.envs.registry import make_env
+    from peg.errors import RunDirError
+    from peg.run.checkpoint import Checkpointer
+    from peg.run.rundir import load_saved_config
+
+    cfg = load_saved_config(logdir)
+    if cfg is None:
+        raise RunDirError(f"{str(logdir)!r} is not a run directory (no config.yaml)")
+    device = pick_device(cfg.device)
+    env = make_env(cfg.env)
+    envs = [env] + [make_env(cfg.env) for _ in range(len(env.eval_goals()) - 1)]
+    agent = Agent(obs_spec(env), cfg, device, resolve_precision(cfg.precision, device))
+    state = Checkpointer(Path(logdir) / "checkpoints").load_latest(map_location=device)
+    if state is None:
+        raise RunDirError(f"{str(logdir)!r} has no loadable checkpoint yet")
+    agent.load_full_state(state["agent"])
+    result = evaluate(envs, agent, episodes or cfg.eval_episodes, np.random.default_rng(seed))
+    return {**result, "env_steps": int(state["counters"]["env_steps"])}

@@ -1,0 +1,65 @@
+"""The run directory: its config.yaml and the check that a resumed run is the same run."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import yaml
+
+from peg import config as config_lib
+from peg.config import Config
+from peg.errors import ConfigError, RunDirError
+
+
+def load_saved_config(logdir: Path) -> Config | None:
+    """The config saved in a run directory, or None for a new run."""
+    path = Path(logdir) / "config.yaml"
+    if not path.exists():
+        return None
+    try:
+        data = yaml.safe_load(path.read_text())
+        return config_lib.from_dict(data)
+    except (yaml.YAMLError, TypeError, ConfigError) as e:
+        msg = str(e).splitlines()[0]
+        raise RunDirError(f"{path} is not a valid peg config ({msg}); fix or move it away") from e
+
+
+def check_writable(logdir: Path) -> None:
+    if logdir.exists() and not logdir.is_dir():
+        raise RunDirError(f"logdir {str(logdir)!r} exists and is not a directory")
+    parent = logdir
+    while not parent.exists():
+        parent = parent.parent
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise RunDirError(f"logdir {str(logdir)!r} is not writable")
+
+
+def prepare_run_dir(logdir: Path, cfg: Config) -> bool:
+    """Create or reopen `logdir` for `cfg`. Returns True when resuming.
+
+    A resumed run must have the same config (except fields in RESUMABLE_CHANGES) unless
+    `cfg.force_config`; the saved config.yaml is then replaced by the new one.
+    """
+    logdir = Path(logdir)
+    check_writable(logdir)
+    saved = load_saved_config(logdir)
+    if saved is not None and not cfg.force_config:
+        changed = {
+            k: v
+            for k, v in config_lib.diff(saved, cfg).items()
+            if k not in config_lib.RESUMABLE_CHANGES
+        }
+        if changed:
+            name, (old, new) = next(iter(changed.items()))
+            more = f" (and {len(changed) - 1} more)" if len(changed) > 1 else ""
+            raise ConfigError(
+                f"config of {str(logdir)!r} differs: {name} was {old!r}, now {new!r}{more}; "
+                "use the same arguments to resume, or --force-config to override"
+            )
+    logdir.mkdir(parents=True, exist_ok=True)
+    path = logdir / "config.yaml"
+    tmp = path.with_name("config.yaml.tmp")
+    tmp.write_text(yaml.safe_dump(config_lib.to_dict(cfg), sort_keys=False))
+    os.replace(tmp, path)
+    return saved is not None
