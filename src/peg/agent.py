@@ -9,6 +9,7 @@ import torch
 from torch import nn
 
 from peg.behavior.achiever import Achiever
+from peg.behavior.actor_critic import optimizer_step
 from peg.behavior.explorer import Explorer
 from peg.config import Config
 from peg.device import autocast
@@ -61,10 +62,7 @@ class Agent(nn.Module):
         with self.autocast():
             wm_loss, post, wm_metrics = self.wm.loss(batch)
         embed = wm_metrics.pop("_embed")
-        self.wm_opt.zero_grad(set_to_none=True)
-        wm_loss.backward()
-        nn.utils.clip_grad_norm_(self.wm.parameters(), self.cfg.model.grad_clip)
-        self.wm_opt.step()
+        wm_ok = optimizer_step(wm_loss, self.wm_opt, self.wm.parameters(), self.cfg.model.grad_clip)
 
         post = post.detach()
         start = post.map(lambda x: x.reshape(-1, x.shape[-1]))
@@ -82,6 +80,7 @@ class Agent(nn.Module):
             )
             metrics.update(self.explorer.train_step(self.wm, start))
         metrics["wm/loss"] = wm_loss.detach()
+        metrics["wm/skipped"] = float(not wm_ok)
         return {k: float(v) for k, v in metrics.items()}
 
     # ----------------------------------------------------------------------------- acting

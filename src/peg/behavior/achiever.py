@@ -5,7 +5,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from peg.behavior.actor_critic import ActorCritic, frozen
+from peg.behavior.actor_critic import ActorCritic, frozen, optimizer_step
 from peg.config import BehaviorConfig
 from peg.models.nets import mlp
 from peg.models.rssm import State
@@ -64,11 +64,8 @@ class TemporalDistance(nn.Module):
         cur_t, cur_b, goal_t, goal_b, labels = self.pairs(embeds.shape[0], embeds.shape[1])
         pred = self(embeds[cur_t, cur_b], embeds[goal_t, goal_b])
         loss = (pred - labels).pow(2).mean()
-        self.opt.zero_grad(set_to_none=True)
-        loss.backward()
-        nn.utils.clip_grad_norm_(self.net.parameters(), self.cfg.grad_clip)
-        self.opt.step()
-        return {"td/loss": loss.detach()}
+        applied = optimizer_step(loss, self.opt, self.net.parameters(), self.cfg.grad_clip)
+        return {"td/loss": loss.detach(), "td/skipped": float(not applied)}
 
 
 class Achiever(nn.Module):

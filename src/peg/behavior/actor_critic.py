@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import contextlib
 import copy
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 
 import torch
 from torch import nn
@@ -29,6 +29,23 @@ def frozen(*modules: nn.Module) -> Iterator[None]:
     finally:
         for p, flag in zip(params, flags, strict=True):
             p.requires_grad_(flag)
+
+
+def optimizer_step(
+    loss: torch.Tensor, opt: torch.optim.Optimizer, params: Iterable[nn.Parameter], clip: float
+) -> bool:
+    """Backward, clip and step; a non-finite loss or gradient skips the step (returns False)."""
+    opt.zero_grad(set_to_none=True)
+    if not torch.isfinite(loss):
+        return False
+    loss.backward()
+    params = list(params)
+    norm = nn.utils.clip_grad_norm_(params, clip)
+    if not torch.isfinite(norm):
+        opt.zero_grad(set_to_none=True)
+        return False
+    opt.step()
+    return True
 
 
 def lambda_returns(
@@ -107,18 +124,14 @@ class ActorCritic(nn.Module):
         steps = torch.arange(returns.shape[0], device=returns.device, dtype=returns.dtype)
         weights = (cfg.discount**steps).unsqueeze(1)  # discount of reaching each start state
         actor_loss = -(weights * (returns + cfg.actor_entropy * entropy)).mean()
-        self.actor_opt.zero_grad(set_to_none=True)
-        actor_loss.backward()
-        nn.utils.clip_grad_norm_(self.actor.parameters(), cfg.grad_clip)
-        self.actor_opt.step()
+        actor_ok = optimizer_step(actor_loss, self.actor_opt, self.actor.parameters(), cfg.grad_clip)
 
         critic_in = self._inp(feats[:-1].detach(), None if cond_seq is None else cond_seq[:-1])
         pred = self.critic(critic_in).float().squeeze(-1)
         critic_loss = 0.5 * (weights * (pred - returns.detach()).pow(2)).mean()
-        self.critic_opt.zero_grad(set_to_none=True)
-        critic_loss.backward()
-        nn.utils.clip_grad_norm_(self.critic.parameters(), cfg.grad_clip)
-        self.critic_opt.step()
+        critic_ok = optimizer_step(
+            critic_loss, self.critic_opt, self.critic.parameters(), cfg.grad_clip
+        )
 
         self.updates += 1
         if int(self.updates) % cfg.slow_target_every == 0:
@@ -129,4 +142,5 @@ class ActorCritic(nn.Module):
             "return": returns.detach().mean(),
             "reward": rewards.detach().mean(),
             "entropy": entropy.detach().mean(),
+            "skipped": float(not actor_ok) + float(not critic_ok),
         }

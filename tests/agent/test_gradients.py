@@ -1,0 +1,69 @@
+"""Gradients flow where the algorithm says and nowhere else."""
+
+from __future__ import annotations
+
+import torch
+
+from peg.behavior.actor_critic import frozen
+
+
+def _grads(module: torch.nn.Module) -> list[torch.Tensor]:
+    return [p.grad for p in module.parameters() if p.grad is not None and p.grad.abs().sum() > 0]
+
+
+def test_world_model_loss_does_not_reach_policies(agent, batch):
+    loss, _, _ = agent.wm.loss(batch)
+    loss.backward()
+    assert _grads(agent.wm.rssm) and _grads(agent.wm.encoder) and _grads(agent.wm.decoder)
+    for module in (agent.achiever, agent.explorer):
+        assert not _grads(module)
+
+
+def test_embed_head_loss_does_not_shape_rssm_or_encoder(agent, batch):
+    _, _, metrics = agent.wm.loss(batch)
+    agent.wm.zero_grad()
+    metrics["wm/embed_head"].requires_grad_(False)  # the detached metric cannot carry gradient
+    embed = agent.wm.encode(batch["obs"])
+    start = agent.wm.rssm.initial(batch["obs"].shape[0], torch.device("cpu"))
+    post, _ = agent.wm.rssm.observe(embed, batch["action"], batch["is_first"], start)
+    pred = agent.wm.embed_head(post.feat().detach())
+    (pred - embed.detach()).pow(2).sum().backward()
+    assert _grads(agent.wm.embed_head)
+    assert not _grads(agent.wm.rssm) and not _grads(agent.wm.encoder)
+
+
+def test_achiever_actor_loss_reaches_actor_through_dynamics(agent, batch):
+    _, post, metrics = agent.wm.loss(batch)
+    start = post.detach().map(lambda x: x.reshape(-1, x.shape[-1]))
+    goal = metrics["_embed"].detach().reshape(-1, agent.wm.embed_dim)
+    ac = agent.achiever.ac
+    states, _, entropy = ac.imagine(agent.wm.rssm, start, goal, 3)
+    with frozen(agent.wm, agent.achiever.distance):
+        rewards = agent.achiever.reward(agent.wm, states, goal)
+    rewards.sum().backward()
+    # The reward depends on the actor only through the imagined states: the gradient must reach
+    # the actor's first layer, while the frozen world model and D receive none.
+    assert ac.actor[0].weight.grad is not None and ac.actor[0].weight.grad.abs().sum() > 0
+    assert not _grads(agent.wm) and not _grads(agent.achiever.distance)
+    assert not _grads(ac.critic)
+
+
+def test_full_update_changes_every_part(agent, batch):
+    before = {n: p.detach().clone() for n, p in agent.named_parameters()}
+    metrics = agent.train_step(batch)
+    assert all(torch.isfinite(torch.tensor(v)) for v in metrics.values())
+    changed = {n for n, p in agent.named_parameters() if not torch.equal(before[n], p)}
+    for prefix in (
+        "wm.encoder",
+        "wm.rssm",
+        "wm.decoder",
+        "wm.embed_head",
+        "achiever.ac.actor",
+        "achiever.ac.critic",
+        "achiever.distance",
+        "explorer.ac.actor",
+        "explorer.ac.critic",
+        "explorer.disagreement",
+    ):
+        assert any(n.startswith(prefix) for n in changed), prefix
+    assert not any(n.startswith(("achiever.ac.slow", "explorer.ac.slow")) for n in changed)

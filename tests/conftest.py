@@ -1,0 +1,42 @@
+"""Shared fixtures: a tiny agent on the real Point Maze."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from peg.agent import Agent, obs_spec
+from peg.config import base_config
+from peg.envs.registry import make_env
+
+
+@pytest.fixture
+def debug_cfg():
+    cfg = base_config("pointmaze", ("debug",))
+    cfg.progress = False
+    return cfg
+
+
+@pytest.fixture
+def maze():
+    return make_env("pointmaze")
+
+
+@pytest.fixture
+def agent(debug_cfg, maze):
+    torch.manual_seed(0)
+    return Agent(obs_spec(maze), debug_cfg, torch.device("cpu"), "fp32")
+
+
+@pytest.fixture
+def batch(debug_cfg):
+    rng = np.random.default_rng(0)
+    b, t = debug_cfg.batch, debug_cfg.seq_len
+    is_first = np.zeros((b, t), bool)
+    is_first[:, 0] = True
+    return {
+        "obs": torch.as_tensor(rng.uniform(-0.5, 9.5, (b, t, 2)), dtype=torch.float32),
+        "action": torch.as_tensor(rng.uniform(-1, 1, (b, t, 2)), dtype=torch.float32),
+        "is_first": torch.as_tensor(is_first),
+    }

@@ -1,0 +1,43 @@
+"""CEM and MPPI find the maximum of a known fitness; the PEG picker's schedule."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from peg.config import PlannerConfig
+from peg.goals.planner import optimize
+
+
+@pytest.mark.parametrize("kind", ["cem", "mppi"])
+def test_planner_finds_known_maximum(kind):
+    target = np.array([7.0, 2.0])
+
+    def fitness(x):
+        return -((x - target) ** 2).sum(-1)
+
+    cfg = PlannerConfig(kind=kind, samples=500, iterations=5, mppi_gamma=2.0)
+    mean, std, best = optimize(
+        fitness, np.zeros(2), np.full(2, 4.0), np.full(2, -0.5), np.full(2, 9.5), cfg,
+        np.random.default_rng(0),
+    )
+    assert np.linalg.norm(mean - target) < 0.3
+    assert np.linalg.norm(best - target) < 0.3
+    assert (std < 1.0).all()
+
+
+def test_planner_respects_bounds():
+    cfg = PlannerConfig(kind="cem", samples=100, iterations=3)
+    seen = []
+
+    def fitness(x):
+        seen.append(x)
+        return x.sum(-1)  # maximum outside the box, at its corner
+
+    mean, _, best = optimize(
+        fitness, np.zeros(2), np.full(2, 4.0), np.full(2, -0.5), np.full(2, 9.5), cfg,
+        np.random.default_rng(1),
+    )
+    allx = np.concatenate(seen)
+    assert allx.min() >= -0.5 and allx.max() <= 9.5
+    assert best.sum() > 17.0  # close to the corner (9.5, 9.5)
