@@ -18,6 +18,7 @@ commands:
   train   train an agent (default: vector PEG on Point Maze, cpu preset); rerun to resume
   eval    evaluate the latest checkpoint of a run directory: peg eval --logdir DIR
   envs    list the environments
+  bench   benchmarks: peg bench update [--json] [--repeats N] [train options]
 
 `peg COMMAND --help` lists a command's options."""
 
@@ -113,7 +114,31 @@ def cmd_envs(args: Sequence[str]) -> int:
     return 0
 
 
-COMMANDS = {"train": cmd_train, "eval": cmd_eval, "envs": cmd_envs}
+def cmd_bench(args: Sequence[str]) -> int:
+    parser = argparse.ArgumentParser(
+        prog="peg bench",
+        description="Benchmarks. `update`: seconds per update of a preset, its FLOPs and the "
+        "fraction of the measured matmul rate; every `peg train` option selects the config.",
+    )
+    parser.add_argument("what", choices=["update"])
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--repeats", type=int, default=5, help="timed updates (median)")
+    ns, rest = parser.parse_known_args(list(args))
+    if ns.repeats <= 0:
+        raise PegError(f"--repeats must be a positive integer, got {ns.repeats}")
+    cfg = parse_train_config(rest)
+    from peg.bench import bench_update
+
+    result = bench_update(cfg, repeats=ns.repeats)
+    if ns.json:
+        print(json.dumps(result))
+    else:
+        for k, v in result.items():
+            print(f"{k:>20}: {v:.4g}" if isinstance(v, float) else f"{k:>20}: {v}")
+    return 0
+
+
+COMMANDS = {"train": cmd_train, "eval": cmd_eval, "envs": cmd_envs, "bench": cmd_bench}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

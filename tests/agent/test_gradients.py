@@ -37,7 +37,7 @@ def test_achiever_actor_loss_reaches_actor_through_dynamics(agent, batch):
     start = post.detach().map(lambda x: x.reshape(-1, x.shape[-1]))
     goal = metrics["_embed"].detach().reshape(-1, agent.wm.embed_dim)
     ac = agent.achiever.ac
-    states, _, entropy = ac.imagine(agent.wm.rssm, start, goal, 3)
+    states, _, _ = ac.imagine(agent.wm.rssm, start, goal, 3)
     with frozen(agent.wm, agent.achiever.distance):
         rewards = agent.achiever.reward(agent.wm, states, goal)
     rewards.sum().backward()

@@ -7,8 +7,8 @@ import math
 import numpy as np
 import torch
 
-from peg.behavior.actor_critic import lambda_returns
 from peg.behavior.achiever import TemporalDistance
+from peg.behavior.actor_critic import lambda_returns
 from peg.config import BehaviorConfig
 from peg.models.nets import EnsembleMLP, TruncatedNormal
 
@@ -48,7 +48,9 @@ def test_lambda_returns_known_answer():
     out = lambda_returns(rewards, values, g, lam)
     assert torch.allclose(out, torch.tensor([[r0], [r1]]))
     # lambda = 1 is the discounted Monte-Carlo return bootstrapped at the end.
-    assert torch.allclose(lambda_returns(rewards, values, g, 1.0)[0], torch.tensor([1 + g * 2 + g * g * 20]))
+    assert torch.allclose(
+        lambda_returns(rewards, values, g, 1.0)[0], torch.tensor([1 + g * 2 + g * g * 20])
+    )
 
 
 def test_truncated_normal_stays_in_bounds_and_entropy_matches_numeric():
@@ -58,7 +60,9 @@ def test_truncated_normal_stays_in_bounds_and_entropy_matches_numeric():
     assert (x > -1).all() and (x < 1).all()
     grid = torch.linspace(-1, 1, 20001)
     z = d._z
-    pdf = torch.exp(-0.5 * ((grid[:, None] - loc) / scale) ** 2) / (scale * math.sqrt(2 * math.pi) * z)
+    pdf = torch.exp(-0.5 * ((grid[:, None] - loc) / scale) ** 2) / (
+        scale * math.sqrt(2 * math.pi) * z
+    )
     numeric = -(pdf * torch.log(pdf)).sum(0) * (2 / 20000)
     assert torch.allclose(d.entropy(), numeric, atol=1e-3)
 

@@ -18,7 +18,12 @@ def test_planner_finds_known_maximum(kind):
 
     cfg = PlannerConfig(kind=kind, samples=500, iterations=5, mppi_gamma=2.0)
     mean, std, best = optimize(
-        fitness, np.zeros(2), np.full(2, 4.0), np.full(2, -0.5), np.full(2, 9.5), cfg,
+        fitness,
+        np.zeros(2),
+        np.full(2, 4.0),
+        np.full(2, -0.5),
+        np.full(2, 9.5),
+        cfg,
         np.random.default_rng(0),
     )
     assert np.linalg.norm(mean - target) < 0.3
@@ -34,8 +39,13 @@ def test_planner_respects_bounds():
         seen.append(x)
         return x.sum(-1)  # maximum outside the box, at its corner
 
-    mean, _, best = optimize(
-        fitness, np.zeros(2), np.full(2, 4.0), np.full(2, -0.5), np.full(2, 9.5), cfg,
+    _, _, best = optimize(
+        fitness,
+        np.zeros(2),
+        np.full(2, 4.0),
+        np.full(2, -0.5),
+        np.full(2, 9.5),
+        cfg,
         np.random.default_rng(1),
     )
     allx = np.concatenate(seen)

@@ -33,8 +33,9 @@ class TemporalDistance(nn.Module):
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         """Training pairs over `rollouts` imagined rollouts of `length` states.
 
-        Positives: (i, b) -> (j, b) with i <= j, labelled (j - i) / horizon. Negatives: states of
-        different rollouts, labelled length / horizon. Returns (cur_t, cur_b, goal_t, goal_b, label).
+        Positives: (i, b) -> (j, b) with i <= j, labelled (j - i) / horizon. Negatives: states
+        of different rollouts, labelled length / horizon.
+        Returns (cur_t, cur_b, goal_t, goal_b, labels).
         """
         cfg = self.cfg
         dev = self.net[0].weight.device
@@ -54,9 +55,8 @@ class TemporalDistance(nn.Module):
             cur_b.append(b1)
             goal_b.append(b2)
             labels = torch.cat([labels, torch.full((n_neg,), length / cfg.horizon)])
-        return tuple(torch.cat(x).to(dev) for x in (cur_t, cur_b, goal_t, goal_b)) + (
-            labels.to(dev),
-        )
+        indices = (torch.cat(x).to(dev) for x in (cur_t, cur_b, goal_t, goal_b))
+        return (*indices, labels.to(dev))
 
     def update(self, embeds: torch.Tensor) -> dict[str, torch.Tensor]:
         """Regression step on embed-head outputs of imagined rollouts, shape (length, N, E)."""

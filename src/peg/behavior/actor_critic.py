@@ -124,7 +124,9 @@ class ActorCritic(nn.Module):
         steps = torch.arange(returns.shape[0], device=returns.device, dtype=returns.dtype)
         weights = (cfg.discount**steps).unsqueeze(1)  # discount of reaching each start state
         actor_loss = -(weights * (returns + cfg.actor_entropy * entropy)).mean()
-        actor_ok = optimizer_step(actor_loss, self.actor_opt, self.actor.parameters(), cfg.grad_clip)
+        actor_ok = optimizer_step(
+            actor_loss, self.actor_opt, self.actor.parameters(), cfg.grad_clip
+        )
 
         critic_in = self._inp(feats[:-1].detach(), None if cond_seq is None else cond_seq[:-1])
         pred = self.critic(critic_in).float().squeeze(-1)

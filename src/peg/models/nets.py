@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import torch
@@ -46,7 +47,7 @@ class EnsembleMLP(nn.Module):
         sizes = [inp] + [units] * layers + [out]
         self.weights = nn.ParameterList()
         self.biases = nn.ParameterList()
-        for a, b in zip(sizes[:-1], sizes[1:], strict=True):
+        for a, b in itertools.pairwise(sizes):
             w = torch.empty(heads, a, b)
             for k in range(heads):  # same init as nn.Linear, per head
                 nn.init.kaiming_uniform_(w[k].T, a=math.sqrt(5))
