@@ -11,7 +11,7 @@ import torch
 from torch.utils.flop_counter import FlopCounterMode
 
 from peg.agent import Agent, obs_spec
-from peg.config import Config, base_config
+from peg.config import Config
 from peg.device import pick_device, resolve_precision
 from peg.envs.registry import make_env
 
