@@ -59,7 +59,7 @@ def synthetic_batch(cfg: Config, env: Any, device: torch.device) -> dict[str, to
     }
 
 
-def bench_update(cfg: Config, warmup: int = 2, repeats: int = 5) -> dict[str, Any]:
+def bench_update(cfg: Config, warmup: int = 1, repeats: int = 5) -> dict[str, Any]:
     """Seconds per update (median after warm-up), its FLOPs and the achieved matmul fraction.
 
     One update = world model, achiever rollout + temporal distance, ensemble, explorer rollout,
