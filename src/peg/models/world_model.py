@@ -25,7 +25,7 @@ class ObsSpec:
 
 
 class StateCodec(nn.Module):
-    """Normalises state vectors to [-1, 1] using the observation bounds."""
+    """Normalises state vectors to [-1, 1] using the observation bounds (encoder input)."""
 
     def __init__(self, spec: ObsSpec) -> None:
         super().__init__()
@@ -69,7 +69,9 @@ class WorldModel(nn.Module):
         embed = self.encode(obs)
         start = self.rssm.initial(obs.shape[0], obs.device)
         post, prior = self.rssm.observe(embed, batch["action"], batch["is_first"], start)
-        target = self.normalise(obs)
+        # The decoder reconstructs raw observations, as the original: normalising the target
+        # would shrink the reconstruction loss next to the KL and blur positions.
+        target = obs.float()
         recon = self.decoder(post.feat())
         recon_loss = 0.5 * (recon.float() - target).pow(2).sum(-1).mean()
         kl_post = kl_normal(post.mean, post.std, prior.mean.detach(), prior.std.detach()).mean()
