@@ -18,7 +18,11 @@ PEG = [sys.executable, "-m", "peg.cli"]
 
 def peg(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [*PEG, *args], capture_output=True, text=True, cwd=cwd, timeout=600,
+        [*PEG, *args],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        timeout=600,
         env={**os.environ, "PYTHONWARNINGS": "ignore"},
     )
 
@@ -34,8 +38,18 @@ def tree_digest(root: Path) -> dict[str, str]:
 @pytest.fixture(scope="module")
 def trained_run(tmp_path_factory):
     logdir = tmp_path_factory.mktemp("runs") / "debug"
-    first = peg("train", "--env", "pointmaze", "--preset", "debug", "--steps", "500",
-                "--logdir", str(logdir), "--no-progress")
+    first = peg(
+        "train",
+        "--env",
+        "pointmaze",
+        "--preset",
+        "debug",
+        "--steps",
+        "500",
+        "--logdir",
+        str(logdir),
+        "--no-progress",
+    )
     assert first.returncode == 0, first.stderr
     return logdir, first
 
@@ -55,8 +69,18 @@ def test_train_evaluates_checkpoints_and_resumes(trained_run):
     episodes_before = len(list((logdir / "replay").glob("ep-*.npz")))
     assert episodes_before == 10
 
-    again = peg("train", "--env", "pointmaze", "--preset", "debug", "--steps", "700",
-                "--logdir", str(logdir), "--no-progress")
+    again = peg(
+        "train",
+        "--env",
+        "pointmaze",
+        "--preset",
+        "debug",
+        "--steps",
+        "700",
+        "--logdir",
+        str(logdir),
+        "--no-progress",
+    )
     assert again.returncode == 0, again.stderr
     assert json.loads(again.stdout.strip().splitlines()[-1])["env_steps"] == 700
     files = sorted((logdir / "replay").glob("ep-*.npz"))
@@ -87,9 +111,11 @@ def test_envs_lists_every_environment():
 def _bad_inputs(tmp: Path) -> list[tuple[list[str], str]]:
     a_file = tmp / "a-file"
     a_file.write_text("x")
-    locked = tmp / "locked"
-    locked.mkdir(exist_ok=True)
-    locked.chmod(0o500)
+    # Root may write anywhere permission bits forbid, but not into /proc.
+    locked = Path("/proc") if os.geteuid() == 0 else tmp / "locked"
+    if locked != Path("/proc"):
+        locked.mkdir(exist_ok=True)
+        locked.chmod(0o500)
     return [
         (["train", "--env", "nope"], "unknown env 'nope'; valid choices: pointmaze"),
         (["train", "--preset", "huge"], "unknown preset 'huge'; valid choices: paper, cpu, debug"),
@@ -98,8 +124,14 @@ def _bad_inputs(tmp: Path) -> list[tuple[list[str], str]]:
         (["train", "--batch", "0"], "batch must be a positive integer"),
         (["train", "--method", "magic"], "unknown method 'magic'; valid choices: peg"),
         (["train", "--logdir", str(a_file)], "is not a directory"),
+        (["train", "--logdir", str(a_file / "run")], "which is a file"),
         (["train", "--logdir", str(locked / "run")], "is not writable"),
         (["train", "--device", "tpu"], "--device"),
+        (["train", "--planner.kind", "gradient"], "--planner.kind"),
+        (["train", "--model.deter", "1.5"], "--model.deter"),
+        (["train", "--behavior.discount", "1.5"], "behavior.discount must be in (0, 1]"),
+        (["train", "--picker", "oracle"], "unknown picker 'oracle'; valid choices: peg"),
+        (["train", "--schedule", "later"], "unknown schedule 'later'; valid choices: go-explore"),
         (["train", "--no-such-flag", "1"], "no-such-flag"),
         (["frobnicate"], "unknown command 'frobnicate'"),
         (["eval", "--logdir", str(tmp / "missing")], "is not a run directory"),
@@ -110,8 +142,6 @@ def test_bad_input_is_one_clear_line_and_touches_nothing(trained_run, tmp_path):
     logdir, _ = trained_run
     before = tree_digest(logdir)
     for args, expected in _bad_inputs(tmp_path):
-        if os.geteuid() == 0 and "locked" in " ".join(args):
-            continue  # root can write anywhere; the permission check cannot fail for it
         # Train commands point at the existing run so that any write to it would be caught.
         if args[0] == "train" and "--logdir" not in args:
             args = [*args, "--logdir", str(logdir)]
@@ -122,7 +152,17 @@ def test_bad_input_is_one_clear_line_and_touches_nothing(trained_run, tmp_path):
         assert "Traceback" not in out.stderr
         assert expected in lines[0], (args, lines[0])
     # A changed config on resume is refused, naming the field.
-    out = peg("train", "--env", "pointmaze", "--preset", "debug", "--batch", "5",
-              "--logdir", str(logdir), "--no-progress")
+    out = peg(
+        "train",
+        "--env",
+        "pointmaze",
+        "--preset",
+        "debug",
+        "--batch",
+        "5",
+        "--logdir",
+        str(logdir),
+        "--no-progress",
+    )
     assert out.returncode == 2 and "batch was 4, now 5" in out.stderr
     assert tree_digest(logdir) == before

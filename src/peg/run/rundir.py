@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import tempfile
 from pathlib import Path
 
 import yaml
@@ -31,8 +32,15 @@ def check_writable(logdir: Path) -> None:
     parent = logdir
     while not parent.exists():
         parent = parent.parent
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise RunDirError(f"logdir {str(logdir)!r} is not writable")
+    if not parent.is_dir():
+        raise RunDirError(f"logdir {str(logdir)!r} is inside {str(parent)!r}, which is a file")
+    # A real probe: permission bits say nothing for root or for read-only file systems.
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".peg-write-probe-", dir=parent)
+    except OSError as e:
+        raise RunDirError(f"logdir {str(logdir)!r} is not writable ({e.strerror})") from e
+    os.close(fd)
+    os.unlink(probe)
 
 
 def prepare_run_dir(logdir: Path, cfg: Config) -> bool:

@@ -48,18 +48,19 @@ class Trainer:
     def __init__(self, cfg: Config) -> None:
         self.cfg = cfg
         self.logdir = Path(cfg.logdir)
-        prepare_run_dir(self.logdir, cfg)
-        seed_everything(cfg.seed)
+        # Everything that can reject the config by name comes before the run directory is touched.
         self.device = pick_device(cfg.device)
         self.precision = resolve_precision(cfg.precision, self.device)
         self.envs = [make_env(cfg.env) for _ in range(cfg.envs)]
         probe = self.envs[0]
-        self.eval_envs = [make_env(cfg.env) for _ in range(len(probe.eval_goals()))]
-        self.key = probe.obs_key
-        self.agent = Agent(obs_spec(probe), cfg, self.device, self.precision)
         picker_name, schedule_name = config_lib.picker_and_schedule(cfg)
         self.picker: GoalPicker = make_picker(picker_name, cfg, probe)
         self.schedule = make_schedule(schedule_name)
+        prepare_run_dir(self.logdir, cfg)
+        seed_everything(cfg.seed)
+        self.eval_envs = [make_env(cfg.env) for _ in range(len(probe.eval_goals()))]
+        self.key = probe.obs_key
+        self.agent = Agent(obs_spec(probe), cfg, self.device, self.precision)
         self.replay = Replay(cfg.replay_capacity, self.logdir / "replay", seed=cfg.seed)
         self.replay.load()
         self.checkpointer = Checkpointer(self.logdir / "checkpoints")
