@@ -48,6 +48,9 @@ class BehaviorConfig:
     """Layers of actor, critic, temporal-distance and ensemble MLPs."""
     horizon: int = 15
     """Imagination horizon for policy training."""
+    imagine_starts: int = 0
+    """Imagination starts per update, a random subset of the batch's posterior states
+    (0 = every posterior state, as the original)."""
     discount: float = 0.99
     lam: float = 0.95
     """Lambda of the lambda-returns."""
@@ -116,6 +119,37 @@ class NoveltyConfig:
     """Each generation's scope is this fraction of the previous one, centred on the best point."""
     add_reached: bool = False
     """Also add the states the agent reached to the buffer."""
+    descriptor: Literal["goal", "embedding"] = "goal"
+    """Behaviour descriptor: the goal-space vector, or the encoder embedding of the goal
+    observation (for pixel envs); the buffer stores descriptors."""
+
+
+@dataclass
+class DensityConfig:
+    """MEGA and Skew-Fit: a Gaussian KDE over z-scored achieved goals from replay."""
+
+    bandwidth: float = 0.1
+    """Kernel bandwidth in z-scored units."""
+    fit_states: int = 10_000
+    """Replay states the KDE is fitted on."""
+    candidates: int = 10_000
+    """Replay states scored per pick (MEGA takes the least dense, Skew-Fit samples)."""
+    refit_every: int = 50
+    """Picks between refits of the KDE."""
+    rtol: float = 0.0
+    """Relative tolerance of the KDE evaluation (0 = exact, as the original; 1e-4 is about
+    5x faster)."""
+
+
+@dataclass
+class ReplaySearchConfig:
+    """Pixel PEG's goal search: replay states scored by the PEG fitness (paper section 4.1.1)."""
+
+    candidates: int = 1_000
+    """Replay states scored per pick."""
+    top_k: int = 0
+    """0: take the best; k > 0: sample among the k best in proportion to fitness (shifted to be
+    positive)."""
 
 
 @dataclass
@@ -175,6 +209,8 @@ class Config:
     go_explore: GoExploreConfig = field(default_factory=GoExploreConfig)
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     novelty: NoveltyConfig = field(default_factory=NoveltyConfig)
+    density: DensityConfig = field(default_factory=DensityConfig)
+    replay_search: ReplaySearchConfig = field(default_factory=ReplaySearchConfig)
 
 
 # Fields that may differ between the saved config and a resumed run without --force-config.
@@ -221,6 +257,7 @@ BUDGET_PRESETS: dict[str, dict[str, Any]] = {
         "behavior.units": 200,
         "behavior.layers": 3,
         "behavior.ensemble": 5,
+        "behavior.imagine_starts": 400,
         "batch": 16,
         "seq_len": 50,
         "train_every": 10,
@@ -254,6 +291,10 @@ BUDGET_PRESETS: dict[str, dict[str, Any]] = {
         "planner.horizon": 5,
         "planner.research_every": 3,
         "novelty.buffer_size": 50,
+        "density.fit_states": 200,
+        "density.candidates": 200,
+        "density.refit_every": 3,
+        "replay_search.candidates": 20,
         "eval_every": 6,
         "checkpoint_every": 2,
         "log_every": 2,
@@ -328,13 +369,24 @@ def validate(cfg: Config) -> None:
         "novelty.candidates": cfg.novelty.candidates,
         "novelty.neighbors": cfg.novelty.neighbors,
         "novelty.generations": cfg.novelty.generations,
+        "density.fit_states": cfg.density.fit_states,
+        "density.candidates": cfg.density.candidates,
+        "density.refit_every": cfg.density.refit_every,
+        "replay_search.candidates": cfg.replay_search.candidates,
     }
     for name, value in positive.items():
         if value <= 0:
             raise ConfigError(f"{name} must be a positive integer, got {value}")
-    for name, value in {"prefill": cfg.prefill, "pretrain": cfg.pretrain}.items():
+    for name, value in {
+        "prefill": cfg.prefill,
+        "pretrain": cfg.pretrain,
+        "replay_search.top_k": cfg.replay_search.top_k,
+        "density.rtol": cfg.density.rtol,
+    }.items():
         if value < 0:
             raise ConfigError(f"{name} must be >= 0, got {value}")
+    if cfg.density.bandwidth <= 0:
+        raise ConfigError(f"density.bandwidth must be > 0, got {cfg.density.bandwidth}")
     if cfg.behavior.ensemble < 2:
         raise ConfigError(f"behavior.ensemble needs at least 2 heads, got {cfg.behavior.ensemble}")
     for name, value in {
