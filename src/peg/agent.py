@@ -120,6 +120,7 @@ class Agent(nn.Module):
     ) -> torch.Tensor:
         """Actions (N, A): the achiever's where `achiever` (N,) is true, else the explorer's."""
         feat = latent.feat()
+        achiever = achiever.to(self.device)
         with self.autocast():
             out = torch.empty(feat.shape[0], self.spec.action_dim, device=self.device)
             if achiever.any():
