@@ -12,6 +12,10 @@ PICKERS: dict[str, str] = {
     "peg": "peg.goals.planner:PEGPicker",
     "random": "peg.goals.simple:RandomPicker",
     "replay": "peg.goals.simple:ReplayPicker",
+    "novelty": "peg.goals.novelty:NoveltyPicker",
+    "mega": "peg.goals.density:MegaPicker",
+    "skewfit": "peg.goals.density:SkewFitPicker",
+    "replay-search": "peg.goals.replay_search:ReplaySearchPicker",
 }
 
 
