@@ -202,6 +202,8 @@ class Config:
     """Training episodes between metric log events."""
     progress: bool = True
     """Show a progress bar."""
+    max_faults: int = 10
+    """Consecutive updates with a non-finite loss or gradient (skipped) before the run stops."""
     force_config: bool = False
     """Allow resuming a run directory whose saved config differs from this one."""
     model: ModelConfig = field(default_factory=ModelConfig)
@@ -214,7 +216,7 @@ class Config:
 
 
 # Fields that may differ between the saved config and a resumed run without --force-config.
-RESUMABLE_CHANGES = frozenset({"steps", "force_config", "progress", "device"})
+RESUMABLE_CHANGES = frozenset({"steps", "force_config", "progress", "device", "max_faults"})
 
 METHODS: dict[str, tuple[str, str]] = {
     "peg": ("peg", "go-explore"),
@@ -355,6 +357,7 @@ def validate(cfg: Config) -> None:
         "eval_episodes": cfg.eval_episodes,
         "checkpoint_every": cfg.checkpoint_every,
         "log_every": cfg.log_every,
+        "max_faults": cfg.max_faults,
         "model.deter": cfg.model.deter,
         "model.stoch": cfg.model.stoch,
         "model.units": cfg.model.units,

@@ -21,3 +21,7 @@ class ConfigError(PegError, ValueError):
 
 class RunDirError(PegError):
     """A run directory that cannot be used (not writable, a file, damaged beyond recovery)."""
+
+
+class NumericalFaultError(PegError):
+    """Too many consecutive updates produced non-finite losses or gradients."""

@@ -16,6 +16,7 @@ from peg.agent import Agent, obs_spec
 from peg.config import Config
 from peg.device import pick_device, resolve_precision
 from peg.envs.registry import make_env
+from peg.errors import NumericalFaultError
 from peg.goals.base import GoalPicker, PickContext
 from peg.goals.registry import make_picker
 from peg.replay import Replay
@@ -66,6 +67,7 @@ class Trainer:
         self.checkpointer = Checkpointer(self.logdir / "checkpoints")
         self.rng = np.random.default_rng(cfg.seed)
         self.updates = 0
+        self.consecutive_faults = 0
         self.last_eval_episode = 0
         self.last_log_episode = 0
         self.last_ckpt_episode = 0
@@ -145,6 +147,14 @@ class Trainer:
             recent = self.train_batch(recent=True)
             metrics = {k: (v + recent[k]) / 2 for k, v in metrics.items()}
         self.updates += 1
+        faulty = any(v > 0 for k, v in metrics.items() if k.endswith("skipped"))
+        self.consecutive_faults = self.consecutive_faults + 1 if faulty else 0
+        if self.consecutive_faults >= self.cfg.max_faults:
+            raise NumericalFaultError(
+                f"{self.consecutive_faults} consecutive updates had non-finite losses or "
+                f"gradients (update {self.updates}); stopped without saving, the last good "
+                f"checkpoint is in {self.logdir / 'checkpoints'}"
+            )
         return metrics
 
     def collect(self, random_actions: bool) -> list[dict[str, np.ndarray]]:
