@@ -1,4 +1,4 @@
-"""Non-finite losses or gradients skip the update, are counted, and stop a run that keeps failing."""
+"""Non-finite losses or gradients skip the update, are counted, and stop a failing run."""
 
 from __future__ import annotations
 
