@@ -67,7 +67,11 @@ def test_schedules():
 def test_random_prefill_needs_no_agent():
     envs = [make_env("pointmaze") for _ in range(3)]
     eps = rollout(
-        envs, None, [GO_EXPLORE] * 3, lambda i, lat, s: np.zeros(2, np.float32), seeds=[0, 1, 2],
+        envs,
+        None,
+        [GO_EXPLORE] * 3,
+        lambda i, lat, s: np.zeros(2, np.float32),
+        seeds=[0, 1, 2],
         rng=np.random.default_rng(0),
     )
     assert all(len(ep["action"]) == 51 for ep in eps)
