@@ -16,7 +16,7 @@ from peg.errors import ConfigError, UnknownNameError
 
 @dataclass
 class ModelConfig:
-    """World model (RSSM with MLP encoder and decoder)."""
+    """World model (RSSM with MLP or, for images, conv encoder and decoder)."""
 
     deter: int = 200
     """Size of the deterministic GRU state."""
@@ -36,6 +36,8 @@ class ModelConfig:
     eps: float = 1e-5
     grad_clip: float = 100.0
     weight_decay: float = 1e-6
+    cnn_depth: int = 32
+    """Image envs: channels d of the conv encoder (d, 2d, 4d, 8d) and decoder; embedding 32d."""
 
 
 @dataclass
@@ -244,7 +246,22 @@ ENV_PRESETS: dict[str, dict[str, Any]] = {
         "eval_episodes": 1,
     },
 }
-ENV_PRESETS["pointmaze-pixel"] = dict(ENV_PRESETS["pointmaze"])
+# Pixel Point Maze: the Point Maze values, the LEXA conv depth and the pixel-PEG fork's replay
+# search (about 10,000 replay frames scored, goal sampled among the best 100 in proportion to
+# fitness; used with --picker replay-search). Replay capacity 1e6 steps: the paper's whole pixel
+# budget without eviction, 12.3 GB of 64x64x3 uint8 frames (2e6 would need 25 GB).
+ENV_PRESETS["pointmaze-pixel"] = {
+    **ENV_PRESETS["pointmaze"],
+    "model.cnn_depth": 32,
+    "replay_search.candidates": 10_000,
+    "replay_search.top_k": 100,
+    "replay_capacity": 1_000_000,
+}
+
+# Budget-preset fields that size the conv networks. They apply to image environments only: a
+# state environment keeps their defaults, so pixel sizes in a preset never change a state run's
+# config (nor its resume check).
+CNN_FIELDS = ("model.cnn_depth",)
 
 BUDGET_PRESETS: dict[str, dict[str, Any]] = {
     # The original's sizes and schedule (PEG_FACTS sections 1-3).
@@ -260,6 +277,10 @@ BUDGET_PRESETS: dict[str, dict[str, Any]] = {
         "behavior.layers": 3,
         "behavior.ensemble": 5,
         "behavior.imagine_starts": 400,
+        # Without negatives D collapsed toward 0 on real sequences in a cpu run (D x 15 = 0.5
+        # steps at a 15-step gap after 6k env steps) and the achiever chased its negative
+        # outputs; the original's value for the other environments fixes that.
+        "behavior.td_negative_factor": 0.1,
         "batch": 16,
         "seq_len": 50,
         "train_every": 10,
@@ -268,6 +289,8 @@ BUDGET_PRESETS: dict[str, dict[str, Any]] = {
         "prefill": 2_500,
         "planner.samples": 300,
         "eval_every": 100,
+        # Image environments only (CNN_FIELDS).
+        "model.cnn_depth": 16,
     },
     # Tiny sizes for tests: seconds, not minutes. Still the whole algorithm.
     "debug": {
@@ -300,6 +323,8 @@ BUDGET_PRESETS: dict[str, dict[str, Any]] = {
         "eval_every": 6,
         "checkpoint_every": 2,
         "log_every": 2,
+        # Image environments only (CNN_FIELDS).
+        "model.cnn_depth": 4,
     },
 }
 
@@ -316,10 +341,11 @@ def _set_field(cfg: Any, dotted: str, value: Any) -> None:
 
 def base_config(env: str, presets: tuple[str, ...]) -> Config:
     """Defaults, then the environment preset, then the budget presets in order."""
-    from peg.envs.registry import env_names
+    from peg.envs.registry import env_info, env_names
 
     if env not in env_names():
         raise UnknownNameError(f"unknown env {env!r}; valid choices: {', '.join(env_names())}")
+    images = env_info(env).obs_kind == "image"
     cfg = Config(env=env, preset=tuple(presets))
     for key, value in ENV_PRESETS.get(env, {}).items():
         _set_field(cfg, key, value)
@@ -329,6 +355,8 @@ def base_config(env: str, presets: tuple[str, ...]) -> Config:
                 f"unknown preset {name!r}; valid choices: {', '.join(BUDGET_PRESETS)}"
             )
         for key, value in BUDGET_PRESETS[name].items():
+            if key in CNN_FIELDS and not images:
+                continue
             _set_field(cfg, key, value)
     cfg.logdir = f"runs/{env}-{cfg.method}"
     return cfg
@@ -361,6 +389,7 @@ def validate(cfg: Config) -> None:
         "model.deter": cfg.model.deter,
         "model.stoch": cfg.model.stoch,
         "model.units": cfg.model.units,
+        "model.cnn_depth": cfg.model.cnn_depth,
         "behavior.units": cfg.behavior.units,
         "behavior.horizon": cfg.behavior.horizon,
         "behavior.ensemble": cfg.behavior.ensemble,
