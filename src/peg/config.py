@@ -33,9 +33,13 @@ class ModelConfig:
     free_nats: float = 1.0
     """KL below this many nats is not penalised."""
     lr: float = 3e-4
+    """World-model Adam learning rate."""
     eps: float = 1e-5
+    """World-model Adam epsilon."""
     grad_clip: float = 100.0
+    """World-model gradient-norm clip."""
     weight_decay: float = 1e-6
+    """World-model weight decay."""
     cnn_depth: int = 32
     """Image envs: channels d of the conv encoder (d, 2d, 4d, 8d) and decoder; embedding 32d."""
 
@@ -54,15 +58,19 @@ class BehaviorConfig:
     """Imagination starts per update, a random subset of the batch's posterior states
     (0 = every posterior state, as the original)."""
     discount: float = 0.99
+    """Discount of the imagined returns."""
     lam: float = 0.95
     """Lambda of the lambda-returns."""
     actor_lr: float = 8e-5
+    """Learning rate of both actors."""
     critic_lr: float = 8e-5
+    """Learning rate of both critics."""
     actor_entropy: float = 1e-4
     """Entropy bonus of both actors."""
     slow_target_every: int = 100
     """Updates between copies of the critic into its slow target."""
     grad_clip: float = 100.0
+    """Gradient-norm clip of the behaviour networks."""
     td_lr: float = 8e-5
     """Learning rate of the temporal-distance network D."""
     td_positives: int = 256
@@ -72,6 +80,7 @@ class BehaviorConfig:
     ensemble: int = 10
     """Heads of the Plan2Explore disagreement ensemble."""
     ensemble_lr: float = 3e-4
+    """Learning rate of the disagreement ensemble."""
 
 
 @dataclass
@@ -89,8 +98,11 @@ class PlannerConfig:
     """PEG goal search (CEM or MPPI over the goal space)."""
 
     kind: Literal["cem", "mppi"] = "cem"
+    """Gaussian refit rule: CEM (elites) or MPPI (softmax weights)."""
     samples: int = 500
+    """Candidate goals per iteration."""
     iterations: int = 5
+    """Refits of the Gaussian per search."""
     horizon: int = 25
     """Steps of the imagined achiever rollout toward each candidate goal."""
     elite_fraction: float = 0.2
@@ -100,6 +112,7 @@ class PlannerConfig:
     init_mean: tuple[float, ...] | None = (0.0, 0.0)
     """Initial Gaussian mean; None = the current observation."""
     init_std: float = 4.0
+    """Initial Gaussian standard deviation (every goal dimension)."""
     research_every: int = 50
     """Episodes between goal searches; goals in between are samples of the stored Gaussian."""
     last_returns: int = 0
@@ -173,7 +186,9 @@ class Config:
     steps: int = 400_000
     """Environment steps to train for."""
     seed: int = 0
+    """Seed of every random generator (torch, NumPy, environments, replay sampling)."""
     device: Literal["auto", "cpu", "cuda"] = "auto"
+    """auto = CUDA when available, else CPU; cuda without a GPU is an error."""
     precision: Literal["auto", "fp32", "bf16"] = "auto"
     """auto = bf16 autocast where the hardware supports it, float32 otherwise."""
     envs: int = 1
