@@ -21,11 +21,12 @@ from peg.models.world_model import ObsSpec, WorldModel
 def obs_spec(env: GoalEnv) -> ObsSpec:
     """What the world model sees of an environment's observations and actions."""
     space = env.observation_space[env.obs_key]
+    image = env.obs_key == "image"  # pixel bounds are always 0..255: none are passed on
     return ObsSpec(
         kind=env.obs_key,
         shape=tuple(space.shape),
-        low=np.asarray(space.low, np.float32),
-        high=np.asarray(space.high, np.float32),
+        low=None if image else np.asarray(space.low, np.float32),
+        high=None if image else np.asarray(space.high, np.float32),
         action_dim=int(env.action_space.shape[0]),
     )
 

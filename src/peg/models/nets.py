@@ -1,4 +1,5 @@
-"""Small network pieces: MLPs, a LayerNorm GRU cell, a batched ensemble and a truncated normal."""
+"""Small network pieces: MLPs, a LayerNorm GRU cell, a batched ensemble, a truncated normal and
+the conv image encoder and decoder."""
 
 from __future__ import annotations
 
@@ -114,3 +115,63 @@ class TruncatedNormal:
             + torch.log(self.scale * self._z)
             + (a * pdf(a) - b * pdf(b)) / (2 * self._z)
         )
+
+
+class ConvEncoder(nn.Module):
+    """LEXA's image encoder: 4 convs, kernel 4, stride 2, channels d, 2d, 4d, 8d, ELU.
+
+    Input: normalised images (..., H, W, C) channels-last, as stored; 64x64 gives a 2x2x8d map,
+    flattened to `out_dim` = 32d.
+    """
+
+    def __init__(self, shape: tuple[int, ...], depth: int = 32) -> None:
+        super().__init__()
+        height, width, channels = shape
+        mods: list[nn.Module] = []
+        size_in = channels
+        for i in range(4):
+            mods += [nn.Conv2d(size_in, depth * 2**i, 4, stride=2), nn.ELU()]
+            size_in = depth * 2**i
+            height, width = (height - 4) // 2 + 1, (width - 4) // 2 + 1
+        if height < 1 or width < 1:
+            raise ValueError(f"image shape {shape} is too small for the conv encoder")
+        self.net = nn.Sequential(*mods)
+        self.shape = tuple(shape)
+        self.out_dim = size_in * height * width
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        lead = x.shape[:-3]
+        x = x.reshape(-1, *self.shape).permute(0, 3, 1, 2)
+        return self.net(x).reshape(*lead, self.out_dim)
+
+
+class ConvDecoder(nn.Module):
+    """LEXA's image decoder: dense to a 1x1x32d map, then transposed convs with kernels 5, 5, 6,
+    6 and stride 2 (channels 4d, 2d, d, C; ELU between). Output: the mean (..., 64, 64, C),
+    channels-last, of a unit-variance Normal over normalised images."""
+
+    KERNELS = (5, 5, 6, 6)
+
+    def __init__(self, inp: int, shape: tuple[int, ...], depth: int = 32) -> None:
+        super().__init__()
+        height, width, channels = shape
+        self.shape = tuple(shape)
+        self.hidden = 32 * depth
+        self.linear = nn.Linear(inp, self.hidden)
+        sizes = [self.hidden, 4 * depth, 2 * depth, depth, channels]
+        mods: list[nn.Module] = []
+        side = 1
+        for i, k in enumerate(self.KERNELS):
+            mods.append(nn.ConvTranspose2d(sizes[i], sizes[i + 1], k, stride=2))
+            if i < len(self.KERNELS) - 1:
+                mods.append(nn.ELU())
+            side = (side - 1) * 2 + k
+        if (side, side) != (height, width):
+            raise ValueError(f"the conv decoder produces {side}x{side} images, not {shape}")
+        self.net = nn.Sequential(*mods)
+
+    def forward(self, feat: torch.Tensor) -> torch.Tensor:
+        lead = feat.shape[:-1]
+        x = self.linear(feat).reshape(-1, self.hidden, 1, 1)
+        x = self.net(x).permute(0, 2, 3, 1)
+        return x.reshape(*lead, *self.shape)

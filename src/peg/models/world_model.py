@@ -9,19 +9,34 @@ import torch
 from torch import nn
 
 from peg.config import ModelConfig
-from peg.models.nets import mlp
+from peg.models.nets import ConvDecoder, ConvEncoder, mlp
 from peg.models.rssm import RSSM, State, kl_normal
+
+OBS_KINDS = ("state", "image")
 
 
 @dataclass(frozen=True)
 class ObsSpec:
-    """What the world model sees: a state vector with bounds (images come with the pixel issue)."""
+    """What the world model sees.
 
-    kind: str  # "state"
+    ``kind="state"``: a float state vector of ``shape`` with bounds ``low``/``high`` (used to
+    normalise the encoder input). ``kind="image"``: uint8 images ``(H, W, C)``; bounds mean
+    nothing for images (pixels are always 0..255) and are None.
+    """
+
+    kind: str  # "state" or "image"
     shape: tuple[int, ...]
-    low: np.ndarray
-    high: np.ndarray
+    low: np.ndarray | None
+    high: np.ndarray | None
     action_dim: int
+
+    def __post_init__(self) -> None:
+        if self.kind not in OBS_KINDS:
+            raise ValueError(f"observation kind must be one of {OBS_KINDS}, got {self.kind!r}")
+        if self.kind == "state" and (self.low is None or self.high is None):
+            raise ValueError("a state ObsSpec needs low and high bounds")
+        if self.kind == "image" and len(self.shape) != 3:
+            raise ValueError(f"an image ObsSpec needs shape (H, W, C), got {self.shape}")
 
 
 class StateCodec(nn.Module):
@@ -38,14 +53,32 @@ class StateCodec(nn.Module):
         return (x.float() - self.center) / self.half_range
 
 
+class ImageCodec(nn.Module):
+    """uint8 images to floats in [-0.5, 0.5] (x / 255 - 0.5), and back."""
+
+    def __call__(self, x: torch.Tensor) -> torch.Tensor:
+        return x.float() / 255.0 - 0.5
+
+    @staticmethod
+    def to_uint8(x: torch.Tensor) -> torch.Tensor:
+        return ((x.float() + 0.5) * 255.0).round().clamp(0, 255).to(torch.uint8)
+
+
 class WorldModel(nn.Module):
-    """RSSM world model without reward or discount heads (the task is reward-free)."""
+    """RSSM world model without reward or discount heads (the task is reward-free).
+
+    ``spec.kind`` picks the encoder and decoder: MLPs for state vectors, the LEXA conv encoder
+    and transposed-conv decoder for images (``cfg.cnn_depth``). Everything after the encoder
+    (RSSM, embed head, and the achiever, D and explorer built on them) is the same for both.
+    Images arrive as uint8 and are normalised here, on the fly.
+    """
 
     def __init__(self, spec: ObsSpec, cfg: ModelConfig) -> None:
         super().__init__()
-        if spec.kind != "state":
-            raise NotImplementedError(f"observation kind {spec.kind!r} has no encoder yet")
         self.spec, self.cfg = spec, cfg
+        if spec.kind == "image":
+            self._build_image(spec, cfg)
+            return
         obs_dim = int(np.prod(spec.shape))
         self.normalise = StateCodec(spec)
         self.encoder = mlp(obs_dim, cfg.units, cfg.units, cfg.layers - 1, out_act=True)
@@ -55,13 +88,39 @@ class WorldModel(nn.Module):
         self.decoder = mlp(feat, obs_dim, cfg.units, cfg.layers)
         self.embed_head = mlp(feat, self.embed_dim, cfg.units, cfg.layers)
 
+    def _build_image(self, spec: ObsSpec, cfg: ModelConfig) -> None:
+        self.normalise = ImageCodec()
+        self.encoder = ConvEncoder(spec.shape, cfg.cnn_depth)
+        self.embed_dim = self.encoder.out_dim
+        self.rssm = RSSM(spec.action_dim, self.embed_dim, cfg.deter, cfg.stoch, cfg.hidden)
+        feat = self.rssm.feat_size
+        self.decoder = ConvDecoder(feat, spec.shape, cfg.cnn_depth)
+        self.embed_head = mlp(feat, self.embed_dim, cfg.units, cfg.layers)
+
     @property
     def feat_size(self) -> int:
         return self.rssm.feat_size
 
+    @property
+    def obs_dims(self) -> int:
+        """Trailing dimensions of one observation (1 for vectors, 3 for HxWxC images)."""
+        return len(self.spec.shape)
+
     def encode(self, obs: torch.Tensor) -> torch.Tensor:
-        """Embedding of raw observations (any leading shape)."""
+        """Embedding of raw observations (any leading shape; images as uint8)."""
         return self.encoder(self.normalise(obs))
+
+    def target(self, obs: torch.Tensor) -> torch.Tensor:
+        """What the decoder reconstructs: raw state vectors, or images in [-0.5, 0.5]."""
+        # Raw states, as the original: normalising the target would shrink the reconstruction
+        # loss next to the KL and blur positions.
+        return self.normalise(obs) if self.spec.kind == "image" else obs.float()
+
+    @torch.no_grad()
+    def predict_obs(self, feat: torch.Tensor) -> torch.Tensor:
+        """The decoder's mean as an observation: float state vectors, or uint8 images."""
+        mean = self.decoder(feat).float()
+        return ImageCodec.to_uint8(mean) if self.spec.kind == "image" else mean
 
     def loss(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, State, dict]:
         """World-model loss on a (B, T) batch; returns (loss, posterior states, metrics)."""
@@ -69,11 +128,11 @@ class WorldModel(nn.Module):
         embed = self.encode(obs)
         start = self.rssm.initial(obs.shape[0], obs.device)
         post, prior = self.rssm.observe(embed, batch["action"], batch["is_first"], start)
-        # The decoder reconstructs raw observations, as the original: normalising the target
-        # would shrink the reconstruction loss next to the KL and blur positions.
-        target = obs.float()
+        # Normal(mean, 1): minus the log-likelihood summed over the observation's dimensions.
+        target = self.target(obs)
         recon = self.decoder(post.feat())
-        recon_loss = 0.5 * (recon.float() - target).pow(2).sum(-1).mean()
+        dims = tuple(range(-self.obs_dims, 0))
+        recon_loss = 0.5 * (recon.float() - target).pow(2).sum(dims).mean()
         kl_post = kl_normal(post.mean, post.std, prior.mean.detach(), prior.std.detach()).mean()
         kl_prior = kl_normal(post.mean.detach(), post.std.detach(), prior.mean, prior.std).mean()
         free = self.cfg.free_nats
