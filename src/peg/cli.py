@@ -1,4 +1,4 @@
-"""The `peg` command line: train, eval, envs."""
+"""The `peg` command line: train, eval, envs, bench, figures."""
 
 from __future__ import annotations
 
@@ -19,6 +19,7 @@ commands:
   eval    evaluate the latest checkpoint of a run directory: peg eval --logdir DIR
   envs    list the environments
   bench   benchmarks: peg bench update [--json] [--repeats N] [train options]
+  figures draw a run's figures into DIR/figures: peg figures --logdir DIR
 
 `peg COMMAND --help` lists a command's options."""
 
@@ -138,7 +139,33 @@ def cmd_bench(args: Sequence[str]) -> int:
     return 0
 
 
-COMMANDS = {"train": cmd_train, "eval": cmd_eval, "envs": cmd_envs, "bench": cmd_bench}
+def cmd_figures(args: Sequence[str]) -> int:
+    parser = argparse.ArgumentParser(
+        prog="peg figures",
+        description="Figures of a run's latest checkpoint (open-loop prediction, final states, "
+        "an evaluation GIF, replay memory) into LOGDIR/figures/; nothing else is written.",
+    )
+    parser.add_argument("--logdir", required=True, help="run directory")
+    parser.add_argument("--context", type=int, default=5, help="frames observed before imagining")
+    parser.add_argument("--episode", type=int, default=-1, help="replay episode: index or -k")
+    parser.add_argument("--goal", type=int, default=0, help="evaluation goal of the GIF")
+    parser.add_argument("--seed", type=int, default=0)
+    ns = parser.parse_args(list(args))
+    if ns.context <= 0:
+        raise PegError(f"--context must be a positive integer, got {ns.context}")
+    from peg.report.figures import make_figures
+
+    print(json.dumps(make_figures(Path(ns.logdir), ns.context, ns.goal, ns.seed, ns.episode)))
+    return 0
+
+
+COMMANDS = {
+    "train": cmd_train,
+    "eval": cmd_eval,
+    "envs": cmd_envs,
+    "bench": cmd_bench,
+    "figures": cmd_figures,
+}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -4,10 +4,12 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from peg.agent import Agent, obs_spec
+from peg.config import Config
 from peg.envs.base import GoalEnv
 from peg.run.driver import rollout
 from peg.run.schedules import EpisodePlan
@@ -45,8 +47,11 @@ def evaluate(
     }
 
 
-def evaluate_run(logdir: Path, episodes: int | None = None, seed: int = 0) -> dict[str, object]:
-    """Evaluate the latest checkpoint of a run directory without changing the directory."""
+def load_run(logdir: Path) -> tuple[Config, Agent, dict[str, Any]]:
+    """(config, agent with the latest checkpoint's weights, checkpoint) of a run directory.
+
+    Reads the directory only (a damaged checkpoint is renamed to ``*.corrupt`` by the
+    checkpointer, as on resume)."""
     from peg.device import pick_device, resolve_precision
     from peg.envs.registry import make_env
     from peg.errors import RunDirError
@@ -57,12 +62,20 @@ def evaluate_run(logdir: Path, episodes: int | None = None, seed: int = 0) -> di
     if cfg is None:
         raise RunDirError(f"{str(logdir)!r} is not a run directory (no config.yaml)")
     device = pick_device(cfg.device)
-    env = make_env(cfg.env)
-    envs = [env] + [make_env(cfg.env) for _ in range(len(env.eval_goals()) - 1)]
-    agent = Agent(obs_spec(env), cfg, device, resolve_precision(cfg.precision, device))
+    spec = obs_spec(make_env(cfg.env))
+    agent = Agent(spec, cfg, device, resolve_precision(cfg.precision, device))
     state = Checkpointer(Path(logdir) / "checkpoints").load_latest(map_location=device)
     if state is None:
         raise RunDirError(f"{str(logdir)!r} has no loadable checkpoint yet")
     agent.load_full_state(state["agent"])
+    return cfg, agent, state
+
+
+def evaluate_run(logdir: Path, episodes: int | None = None, seed: int = 0) -> dict[str, object]:
+    """Evaluate the latest checkpoint of a run directory without changing the directory."""
+    from peg.envs.registry import make_env
+
+    cfg, agent, state = load_run(logdir)
+    envs = [make_env(cfg.env) for _ in range(len(make_env(cfg.env).eval_goals()))]
     result = evaluate(envs, agent, episodes or cfg.eval_episodes, np.random.default_rng(seed))
     return {**result, "env_steps": int(state["counters"]["env_steps"])}
