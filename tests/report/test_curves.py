@@ -48,3 +48,29 @@ def test_logger_repairs_half_written_tail_and_keeps_it(tmp_path):
     lines = path.read_text().splitlines()
     assert lines == ['{"step": 1, "a": 1.0}', '{"step": 3, "a": 3.0}']
     assert (tmp_path / "metrics.jsonl.partial").read_text() == '{"step": 2, "a"'
+
+
+def test_goal_map_shows_goals_and_reached_positions(tmp_path):
+    import imageio.v3 as iio
+    import numpy as np
+
+    from peg.replay import Replay
+    from peg.report.goal_map import goals_and_reached, plot_goal_maps
+
+    replay = Replay(10_000, tmp_path / "replay")
+    for i in range(8):
+        states = np.linspace([0, 0], [i, i], 51).astype(np.float32)
+        replay.add(
+            {
+                "state": states,
+                "action": np.zeros((51, 2), np.float32),
+                "is_first": np.eye(1, 51, dtype=bool)[0],
+                "goal": np.array([9, 9 - i], np.float32),
+            }
+        )
+    goals, reached, index = goals_and_reached(tmp_path)
+    assert np.allclose(goals[3], [9, 6]) and np.allclose(reached[5], [5, 5])
+    assert index.tolist() == list(range(8))
+    out = plot_goal_maps({"a": tmp_path, "b": tmp_path}, tmp_path / "map.png", windows=2)
+    image = iio.imread(out)
+    assert image.shape[0] > 400 and image.shape[1] > 400  # two rows, two columns of maps

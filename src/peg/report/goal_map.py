@@ -1,0 +1,57 @@
+"""Goal-picker maps (paper Figure 9): chosen goals and reached positions over training."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+
+from peg.envs.pointmaze import HIGH, LOW, PointMazeCore
+from peg.replay import Replay
+
+
+def goals_and_reached(logdir: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per training episode on disk: its goal, its final position and its episode index."""
+    replay = Replay(10**12, Path(logdir) / "replay")
+    replay.load()
+    goals, reached = [], []
+    for ep in replay.episodes():
+        goals.append(ep["goal"][:2])
+        reached.append(ep["state"][-1, :2])
+    index = np.arange(replay.total_episodes - len(goals), replay.total_episodes)
+    return np.asarray(goals), np.asarray(reached), index
+
+
+def plot_goal_maps(runs: dict[str, Path], out: Path, windows: int = 4) -> Path:
+    """One row per run, one column per training-time window: goals (crosses) and final
+    positions (dots) of that window's episodes on the Point Maze map."""
+    core = PointMazeCore()
+    background = core.background(256)
+    fig, axes = plt.subplots(
+        len(runs), windows, figsize=(3 * windows, 3.1 * len(runs)), squeeze=False
+    )
+    for row, (label, logdir) in zip(axes, runs.items(), strict=True):
+        goals, reached, index = goals_and_reached(logdir)
+        for ax, chunk in zip(row, _windows(len(index), windows), strict=True):
+            ax.imshow(background, extent=(LOW, HIGH, LOW, HIGH))
+            ax.scatter(*reached[chunk].T, s=6, c="tab:red", alpha=0.5, label="reached")
+            ax.scatter(*goals[chunk].T, s=14, c="tab:blue", marker="x", label="goal")
+            ax.set_xticks([])
+            ax.set_yticks([])
+            if len(chunk):
+                ax.set_title(f"{label}: episodes {index[chunk[0]]}-{index[chunk[-1]]}", fontsize=8)
+        row[0].legend(fontsize=7, loc="upper right")
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
+    return out
+
+
+def _windows(n: int, count: int) -> Sequence[np.ndarray]:
+    return np.array_split(np.arange(n), count)
