@@ -2,6 +2,12 @@
 
 from __future__ import annotations
 
+import os
+
+# As `import peg` does, before torch loads libgomp: its default spin-wait makes small ops several
+# times slower when the cores are shared (in-process tests ran 4x slower than `peg train`).
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
 import numpy as np
 import pytest
 import torch
