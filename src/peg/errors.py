@@ -25,3 +25,7 @@ class RunDirError(PegError):
 
 class NumericalFaultError(PegError):
     """Too many consecutive updates produced non-finite losses or gradients."""
+
+
+class WriteError(RunDirError):
+    """A file of the run directory could not be written (disk full, quota, read-only)."""

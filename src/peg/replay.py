@@ -42,6 +42,8 @@ from typing import Any
 
 import numpy as np
 
+from peg import faults
+
 __all__ = ["GOAL_PREFIX", "Replay", "is_per_episode_key"]
 
 log = logging.getLogger(__name__)
@@ -231,6 +233,7 @@ class Replay:
                             np.lib.format.write_array(member, arr, allow_pickle=False)
                 f.flush()
                 os.fsync(f.fileno())
+            faults.point("episode-write")
             os.replace(tmp, final)
         except BaseException:
             tmp.unlink(missing_ok=True)

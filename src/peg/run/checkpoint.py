@@ -10,8 +10,12 @@ from typing import Any
 
 import torch
 
+from peg import faults
+from peg.errors import WriteError
+
 log = logging.getLogger(__name__)
 _NAME = re.compile(r"^ckpt-(\d{10})\.pt$")
+_TMP = re.compile(r"^ckpt-(\d{10})\.pt\.tmp$")
 
 
 def _fsync_dir(path: Path) -> None:
@@ -20,6 +24,17 @@ def _fsync_dir(path: Path) -> None:
         os.fsync(fd)
     finally:
         os.close(fd)
+
+
+def keep_aside(path: Path, suffix: str) -> Path:
+    """Rename `path` to `path + suffix` (then `.1`, `.2`, ... if taken); never overwrites."""
+    target = path.with_name(path.name + suffix)
+    n = 0
+    while target.exists():
+        n += 1
+        target = path.with_name(f"{path.name}{suffix}.{n}")
+    os.replace(path, target)
+    return target
 
 
 class Checkpointer:
@@ -35,30 +50,58 @@ class Checkpointer:
         found = [p for p in self.directory.iterdir() if _NAME.match(p.name)]
         return sorted(found, key=lambda p: int(_NAME.match(p.name).group(1)))
 
+    def remove_stale_temps(self) -> None:
+        """Temp files of a save that was killed before its rename (never a complete checkpoint)."""
+        if not self.directory.exists():
+            return
+        for p in self.directory.iterdir():
+            if _TMP.match(p.name):
+                log.info("removing leftover temp checkpoint %s", p)
+                p.unlink(missing_ok=True)
+
     def save(self, state: dict[str, Any], number: int) -> Path:
-        self.directory.mkdir(parents=True, exist_ok=True)
+        """Write `ckpt-<number>.pt` atomically; on a write error (disk full, ...) the earlier
+        checkpoints are untouched and `WriteError` is raised."""
         path = self.directory / f"ckpt-{number:010d}.pt"
         tmp = path.with_name(path.name + ".tmp")
         try:
-            with open(tmp, "wb") as f:
-                torch.save(state, f)
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, path)
-        finally:
-            tmp.unlink(missing_ok=True)
-        _fsync_dir(self.directory)
+            self.directory.mkdir(parents=True, exist_ok=True)
+            self.remove_stale_temps()
+            try:
+                with open(tmp, "wb") as f:
+                    torch.save(state, f)
+                    f.flush()
+                    os.fsync(f.fileno())
+                faults.point("checkpoint-write")
+                os.replace(tmp, path)
+            finally:
+                tmp.unlink(missing_ok=True)
+            _fsync_dir(self.directory)
+        except OSError as e:
+            previous = self.paths()
+            kept = f"; the previous checkpoint {previous[-1].name} is intact" if previous else ""
+            raise WriteError(
+                f"could not write checkpoint {path} ({e.strerror or e}){kept}; "
+                "free space and rerun the same command to resume"
+            ) from e
         for old in self.paths()[: -self.keep]:
             old.unlink()
         return path
 
     def load_latest(self, map_location: Any = None) -> dict[str, Any] | None:
-        """The newest checkpoint that loads; damaged ones are renamed to `*.corrupt`, kept."""
+        """The newest checkpoint that loads; damaged ones are renamed to `*.corrupt`, kept.
+
+        Temp files are left alone here (a `peg eval` may run beside a training run that is
+        writing one); the training run removes stale ones (`remove_stale_temps`)."""
         for path in reversed(self.paths()):
             try:
                 return torch.load(path, map_location=map_location, weights_only=False)
             except Exception as e:
-                bad = path.with_name(path.name + ".corrupt")
-                log.warning("checkpoint %s is unreadable (%s); kept as %s", path, e, bad.name)
-                os.replace(path, bad)
+                bad = keep_aside(path, ".corrupt")
+                log.warning(
+                    "checkpoint %s is unreadable (%s); kept as %s, trying the previous one",
+                    path,
+                    str(e).splitlines()[0] if str(e) else type(e).__name__,
+                    bad.name,
+                )
         return None

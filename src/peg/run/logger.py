@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from pathlib import Path
 from typing import Any
 
@@ -27,15 +28,36 @@ def read_metrics(path: Path) -> list[dict[str, Any]]:
 class Logger:
     """Writes namespaced scalar metrics (`train/...`, `eval/...`, `fps/...`) with the env step."""
 
-    def __init__(self, logdir: Path, tensorboard: bool = True) -> None:
+    def __init__(
+        self, logdir: Path, tensorboard: bool = True, keep_until: int | None = None
+    ) -> None:
+        """`keep_until`: on resume, the env step of the checkpoint the run continues from.
+        Events after it describe updates that are redone; they move to `metrics.jsonl.cut`
+        (and TensorBoard hides them), so metrics.jsonl is the history of the resumed run."""
         self.path = Path(logdir) / "metrics.jsonl"
         self._repair_tail()
+        if keep_until is not None:
+            self._cut_after(keep_until)
         self._file = open(self.path, "a")  # noqa: SIM115 - kept open for the run
         self._tb = None
         if tensorboard:
             from torch.utils.tensorboard import SummaryWriter
 
-            self._tb = SummaryWriter(str(Path(logdir) / "tensorboard"))
+            purge = None if keep_until is None else keep_until + 1
+            self._tb = SummaryWriter(str(Path(logdir) / "tensorboard"), purge_step=purge)
+
+    def _set_aside(self, name: str, data: bytes, cut: int) -> None:
+        """Append `data[cut:]` to the side file `name`, then truncate metrics.jsonl at `cut`.
+
+        Side files are only appended to: nothing cut is ever lost. A crash between the two
+        steps leaves the lines in both files (never in neither)."""
+        with open(self.path.with_name(name), "ab") as f:
+            f.write(data[cut:])
+            f.flush()
+            os.fsync(f.fileno())
+        with open(self.path, "r+b") as f:
+            f.truncate(cut)
+            os.fsync(f.fileno())
 
     def _repair_tail(self) -> None:
         """Drop a half-written last line (kept in metrics.jsonl.partial) before appending."""
@@ -44,9 +66,23 @@ class Logger:
         data = self.path.read_bytes()
         if data and not data.endswith(b"\n"):
             cut = data.rfind(b"\n") + 1
-            self.path.with_name("metrics.jsonl.partial").write_bytes(data[cut:])
-            with open(self.path, "r+b") as f:
-                f.truncate(cut)
+            self._set_aside("metrics.jsonl.partial", data + b"\n", cut)
+
+    def _cut_after(self, step: int) -> None:
+        """Move the events from the first one logged after env step `step` to metrics.jsonl.cut."""
+        if not self.path.exists():
+            return
+        data = self.path.read_bytes()
+        offset = 0
+        for line in data.splitlines(keepends=True):
+            try:
+                logged = json.loads(line).get("step")
+            except (json.JSONDecodeError, AttributeError):
+                logged = None
+            if isinstance(logged, int) and logged > step:
+                self._set_aside("metrics.jsonl.cut", data, offset)
+                return
+            offset += len(line)
 
     def log(self, step: int, metrics: dict[str, Any]) -> None:
         event = {"step": int(step)}

@@ -10,7 +10,7 @@ import yaml
 
 from peg import config as config_lib
 from peg.config import Config
-from peg.errors import ConfigError, RunDirError
+from peg.errors import ConfigError, PegError, RunDirError
 
 
 def load_saved_config(logdir: Path) -> Config | None:
@@ -20,8 +20,10 @@ def load_saved_config(logdir: Path) -> Config | None:
         return None
     try:
         data = yaml.safe_load(path.read_text())
-        return config_lib.from_dict(data)
-    except (yaml.YAMLError, TypeError, ConfigError) as e:
+        cfg = config_lib.from_dict(data)
+        config_lib.validate(cfg)
+        return cfg
+    except (OSError, UnicodeDecodeError, yaml.YAMLError, TypeError, PegError) as e:
         msg = str(e).splitlines()[0]
         raise RunDirError(f"{path} is not a valid peg config ({msg}); fix or move it away") from e
 
@@ -43,11 +45,11 @@ def check_writable(logdir: Path) -> None:
     os.unlink(probe)
 
 
-def prepare_run_dir(logdir: Path, cfg: Config) -> bool:
-    """Create or reopen `logdir` for `cfg`. Returns True when resuming.
+def check_run_dir(logdir: Path, cfg: Config) -> bool:
+    """Check that `logdir` can hold a run of `cfg`, without writing to it. True when resuming.
 
     A resumed run must have the same config (except fields in RESUMABLE_CHANGES) unless
-    `cfg.force_config`; the saved config.yaml is then replaced by the new one.
+    `cfg.force_config`.
     """
     logdir = Path(logdir)
     check_writable(logdir)
@@ -65,9 +67,21 @@ def prepare_run_dir(logdir: Path, cfg: Config) -> bool:
                 f"config of {str(logdir)!r} differs: {name} was {old!r}, now {new!r}{more}; "
                 "use the same arguments to resume, or --force-config to override"
             )
+    return saved is not None
+
+
+def write_config(logdir: Path, cfg: Config) -> None:
+    """Write (or replace) `logdir/config.yaml` atomically."""
+    logdir = Path(logdir)
     logdir.mkdir(parents=True, exist_ok=True)
     path = logdir / "config.yaml"
     tmp = path.with_name("config.yaml.tmp")
     tmp.write_text(yaml.safe_dump(config_lib.to_dict(cfg), sort_keys=False))
     os.replace(tmp, path)
-    return saved is not None
+
+
+def prepare_run_dir(logdir: Path, cfg: Config) -> bool:
+    """`check_run_dir`, then `write_config`. Returns True when resuming."""
+    resuming = check_run_dir(logdir, cfg)
+    write_config(logdir, cfg)
+    return resuming

@@ -12,11 +12,12 @@ import numpy as np
 import torch
 
 from peg import config as config_lib
+from peg import faults
 from peg.agent import Agent, obs_spec
 from peg.config import Config
 from peg.device import pick_device, resolve_precision
 from peg.envs.registry import make_env
-from peg.errors import NumericalFaultError
+from peg.errors import ConfigError, NumericalFaultError, RunDirError, WriteError
 from peg.goals.base import GoalPicker, PickContext
 from peg.goals.registry import make_picker
 from peg.replay import Replay
@@ -25,7 +26,7 @@ from peg.run.driver import HandOver, rollout
 from peg.run.evaluate import evaluate
 from peg.run.logger import Logger
 from peg.run.progress import Progress
-from peg.run.rundir import prepare_run_dir
+from peg.run.rundir import check_run_dir, write_config
 from peg.run.schedules import make_schedule
 
 
@@ -43,6 +44,16 @@ def seed_everything(seed: int) -> None:
     torch.manual_seed(seed)
 
 
+def check_against_env(cfg: Config, env) -> None:
+    """Config values that only the environment can reject (before the run dir is touched)."""
+    mean = cfg.planner.init_mean
+    dim = int(np.prod(np.shape(env.goal_low)))
+    if mean is not None and len(mean) != dim:
+        raise ConfigError(
+            f"planner.init_mean has {len(mean)} values, the goal space of {cfg.env!r} has {dim}"
+        )
+
+
 class Trainer:
     """Wires env, replay, agent, picker, schedule, logger and checkpoints for one run directory."""
 
@@ -57,13 +68,19 @@ class Trainer:
         picker_name, schedule_name = config_lib.picker_and_schedule(cfg)
         self.picker: GoalPicker = make_picker(picker_name, cfg, probe)
         self.schedule = make_schedule(schedule_name)
-        prepare_run_dir(self.logdir, cfg)
+        check_against_env(cfg, probe)
+        # Checks only; the run directory is first written once its checkpoint is restored, so a
+        # resume that fails (e.g. --force-config with other model sizes) leaves it as it was.
+        check_run_dir(self.logdir, cfg)
         seed_everything(cfg.seed)
         self.eval_envs = [make_env(cfg.env) for _ in range(len(probe.eval_goals()))]
         self.key = probe.obs_key
         self.agent = Agent(obs_spec(probe), cfg, self.device, self.precision)
         self.replay = Replay(cfg.replay_capacity, self.logdir / "replay", seed=cfg.seed)
-        self.replay.load()
+        try:
+            self.replay.load()
+        except ValueError as e:
+            raise RunDirError(f"{e}; use a new logdir for a different environment") from e
         self.checkpointer = Checkpointer(self.logdir / "checkpoints")
         self.rng = np.random.default_rng(cfg.seed)
         self.updates = 0
@@ -73,8 +90,11 @@ class Trainer:
         self.last_ckpt_episode = 0
         self.elapsed = 0.0
         self.last_eval: dict[str, Any] | None = None
+        self.window: dict[str, list[float]] = {}  # update metrics since the last log event
         self.resumed = self._restore()
-        self.logger = Logger(self.logdir)
+        write_config(self.logdir, cfg)
+        resuming = self.resumed or self.episodes > 0
+        self.logger = Logger(self.logdir, keep_until=self.ckpt_env_steps if resuming else None)
         self._stop_signal: int | None = None
 
     # ------------------------------------------------------------------------- state
@@ -100,38 +120,69 @@ class Trainer:
                 "last_ckpt_episode": self.last_ckpt_episode,
                 "elapsed": self.elapsed + (time.time() - self._start),
                 "env_steps": self.env_steps,
+                "episodes": self.episodes,
+                "consecutive_faults": self.consecutive_faults,
             },
+            "window": {k: list(v) for k, v in self.window.items()},
             "last_eval": self.last_eval,
         }
 
     def _restore(self) -> bool:
+        """Load the newest good checkpoint. Episodes on disk that are newer than it are kept:
+        the picker observes them again, and the RNGs are re-derived from the episode count so
+        that the next episodes are new ones, not replays of those (see docs/reliability.md)."""
         self._start = time.time()
+        self.checkpointer.remove_stale_temps()
         state = self.checkpointer.load_latest(map_location=self.device)
-        if state is None:
-            return False
-        self.agent.load_full_state(state["agent"])
-        self.picker.load_state_dict(state["picker"])
-        self.replay.load_state_dict(state["replay"])
-        self.rng.bit_generator.state = state["rng"]
-        torch.set_rng_state(state["torch_rng"])
-        c = state["counters"]
-        self.updates = c["updates"]
-        self.last_eval_episode = c["last_eval_episode"]
-        self.last_log_episode = c["last_log_episode"]
-        self.last_ckpt_episode = c["last_ckpt_episode"]
-        self.elapsed = c["elapsed"]
-        self.last_eval = state["last_eval"]
-        return True
+        self.ckpt_env_steps = -1
+        ckpt_episodes = 0
+        if state is not None:
+            try:
+                self.agent.load_full_state(state["agent"])
+                self.picker.load_state_dict(state["picker"])
+            except (RuntimeError, KeyError, ValueError) as e:
+                msg = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+                raise ConfigError(
+                    f"the checkpoint in {self.logdir / 'checkpoints'} does not fit this config "
+                    f"({msg[:160]}); a run with other model sizes needs a new logdir"
+                ) from e
+            self.replay.load_state_dict(state["replay"])
+            self.rng.bit_generator.state = state["rng"]
+            torch.set_rng_state(state["torch_rng"])
+            c = state["counters"]
+            self.updates = c["updates"]
+            self.last_eval_episode = c["last_eval_episode"]
+            self.last_log_episode = c["last_log_episode"]
+            self.last_ckpt_episode = c["last_ckpt_episode"]
+            self.elapsed = c["elapsed"]
+            self.consecutive_faults = c.get("consecutive_faults", 0)
+            self.window = {k: list(v) for k, v in state.get("window", {}).items()}
+            self.last_eval = state["last_eval"]
+            self.ckpt_env_steps = int(c["env_steps"])
+            ckpt_episodes = int(c.get("episodes", state["replay"]["total_episodes"]))
+        newer = self.episodes - ckpt_episodes
+        if newer > 0:
+            # Episodes completed after the checkpoint: the picker has not seen them (the replay
+            # holds the newest episodes, so these are in memory unless they exceed its capacity).
+            for ep in self.replay.episodes(last=newer):
+                self.picker.observe(ep)
+            seq = np.random.SeedSequence([self.cfg.seed, self.episodes])
+            self.rng = np.random.default_rng(seq)
+            torch.manual_seed(int(seq.generate_state(1, np.uint64)[0] >> np.uint64(1)))
+        return state is not None
 
-    def save(self) -> Path:
-        self.last_ckpt_episode = self.episodes
+    def save(self, scheduled: bool = True) -> Path:
+        """Checkpoint now. `scheduled=False` (a stop by signal) keeps the checkpoint schedule,
+        so a stopped and resumed run checkpoints at the same episodes as an uninterrupted one."""
+        if scheduled:
+            self.last_ckpt_episode = self.episodes
         return self.checkpointer.save(self.state(), self.updates)
 
     # ------------------------------------------------------------------------- pieces
     def updates_due(self) -> int:
         """Pretraining updates after prefill, then one update every `train_every` env steps."""
         cfg = self.cfg
-        if self.env_steps < cfg.prefill:
+        if self.env_steps < cfg.prefill or self.replay.num_episodes == 0:
             return 0
         return cfg.pretrain + (self.env_steps - cfg.prefill) // cfg.train_every
 
@@ -142,6 +193,7 @@ class Trainer:
         return self.agent.train_step(to_batch(sample, self.key, self.device))
 
     def update(self) -> dict[str, float]:
+        faults.point("update")
         metrics = self.train_batch(recent=False)
         if self.cfg.recent_batch:
             recent = self.train_batch(recent=True)
@@ -150,14 +202,20 @@ class Trainer:
         faulty = any(v > 0 for k, v in metrics.items() if k.endswith("skipped"))
         self.consecutive_faults = self.consecutive_faults + 1 if faulty else 0
         if self.consecutive_faults >= self.cfg.max_faults:
+            good = self.checkpointer.paths()
+            kept = (
+                f"the last good checkpoint is {good[-1]}"
+                if good
+                else "no checkpoint had been written yet"
+            )
             raise NumericalFaultError(
                 f"{self.consecutive_faults} consecutive updates had non-finite losses or "
-                f"gradients (update {self.updates}); stopped without saving, the last good "
-                f"checkpoint is in {self.logdir / 'checkpoints'}"
+                f"gradients (update {self.updates}); stopped without saving, {kept}"
             )
         return metrics
 
     def collect(self, random_actions: bool) -> list[dict[str, np.ndarray]]:
+        faults.point("collect")
         n = len(self.envs)
         first = self.episodes
         plans = [self.schedule.plan(first + i) for i in range(n)]
@@ -180,7 +238,14 @@ class Trainer:
             rng=self.rng,
         )
         for ep in episodes:
-            self.replay.add(ep)
+            try:
+                self.replay.add(ep)
+            except OSError as e:
+                raise WriteError(
+                    f"could not write episode {self.replay.next_index} to "
+                    f"{self.logdir / 'replay'} ({e.strerror or e}); the episodes already there "
+                    "are intact; free space and rerun the same command to resume"
+                ) from e
             self.picker.observe(ep)
         return episodes
 
@@ -195,6 +260,18 @@ class Trainer:
         self.logger.log(self.env_steps, metrics)
         return result
 
+    def log_train(self, seconds: float, fps_steps: int, fps_updates: int) -> None:
+        metrics: dict[str, Any] = {f"train/{k}": float(np.mean(v)) for k, v in self.window.items()}
+        metrics["fps/env"] = (self.env_steps - fps_steps) / max(seconds, 1e-9)
+        metrics["fps/update"] = (self.updates - fps_updates) / max(seconds, 1e-9)
+        metrics["replay/episodes"] = self.episodes
+        metrics["replay/bytes_per_step"] = self.replay.bytes_per_step()
+        metrics["train/updates"] = self.updates
+        metrics["time/elapsed"] = self.wall_time()
+        self.logger.log(self.env_steps, metrics)
+        self.window.clear()
+        self.last_log_episode = self.episodes
+
     def wall_time(self) -> float:
         return self.elapsed + (time.time() - self._start)
 
@@ -203,49 +280,45 @@ class Trainer:
         self._stop_signal = signum
 
     def train(self) -> dict[str, Any]:
-        """Train until `cfg.steps` env steps; returns the final evaluation."""
+        """Train until `cfg.steps` env steps; returns the final evaluation.
+
+        Each round: the updates the episodes on disk are owed, then logging, evaluation and
+        checkpoint when due, then one batch of episodes. A SIGINT or SIGTERM ends the current
+        phase (an episode batch, one update, an evaluation), then the run checkpoints and
+        returns; rerunning continues exactly where it stopped.
+        """
         cfg = self.cfg
         old_handlers = {
             s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)
         }
         progress = Progress(cfg.steps, enabled=cfg.progress)
         progress.update(self.env_steps, self.last_eval)
-        window: dict[str, list[float]] = {}
         fps_t, fps_steps, fps_updates = time.time(), self.env_steps, self.updates
         try:
-            while self.env_steps < cfg.steps and self._stop_signal is None:
-                self.collect(random_actions=self.env_steps < cfg.prefill)
+            while True:
                 while self.updates < self.updates_due() and self._stop_signal is None:
                     for k, v in self.update().items():
-                        window.setdefault(k, []).append(v)
-                if self.updates == 0:
-                    progress.update(self.env_steps, self.last_eval)
-                    continue
-                if self.episodes - self.last_log_episode >= cfg.log_every:
-                    now = time.time()
-                    metrics: dict[str, Any] = {
-                        f"train/{k}": float(np.mean(v)) for k, v in window.items()
-                    }
-                    metrics["fps/env"] = (self.env_steps - fps_steps) / max(now - fps_t, 1e-9)
-                    metrics["fps/update"] = (self.updates - fps_updates) / max(now - fps_t, 1e-9)
-                    metrics["replay/episodes"] = self.episodes
-                    metrics["replay/bytes_per_step"] = self.replay.bytes_per_step()
-                    metrics["train/updates"] = self.updates
-                    metrics["time/elapsed"] = self.wall_time()
-                    self.logger.log(self.env_steps, metrics)
-                    window.clear()
-                    fps_t, fps_steps, fps_updates = now, self.env_steps, self.updates
-                    self.last_log_episode = self.episodes
-                if self.episodes - self.last_eval_episode >= cfg.eval_every:
-                    self.run_eval()
-                if self.episodes - self.last_ckpt_episode >= cfg.checkpoint_every:
-                    self.save()
+                        self.window.setdefault(k, []).append(v)
+                if self._stop_signal is not None:
+                    break
+                if self.updates > 0:
+                    if self.episodes - self.last_log_episode >= cfg.log_every:
+                        now = time.time()
+                        self.log_train(now - fps_t, fps_steps, fps_updates)
+                        fps_t, fps_steps, fps_updates = now, self.env_steps, self.updates
+                    if self.episodes - self.last_eval_episode >= cfg.eval_every:
+                        self.run_eval()
+                    if self.episodes - self.last_ckpt_episode >= cfg.checkpoint_every:
+                        self.save()
                 progress.update(self.env_steps, self.last_eval)
+                if self.env_steps >= cfg.steps or self._stop_signal is not None:
+                    break
+                self.collect(random_actions=self.env_steps < cfg.prefill)
             if self._stop_signal is None and (
                 self.last_eval is None or self.last_eval["env_steps"] != self.env_steps
             ):
                 self.run_eval()
-            self.save()
+            self.save(scheduled=self._stop_signal is None)
         finally:
             progress.close()
             self.logger.close()
