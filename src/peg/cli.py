@@ -24,9 +24,16 @@ commands:
 `peg COMMAND --help` lists a command's options."""
 
 
+class ArgumentParser(argparse.ArgumentParser):
+    """argparse whose errors are one line (a PegError) instead of usage text and exit."""
+
+    def error(self, message: str):  # type: ignore[override]
+        raise PegError(f"{self.prog}: {message} (see {self.prog} --help)")
+
+
 def _pre_parse(args: Sequence[str]) -> argparse.Namespace:
     """The fields that select presets, read before the full config is parsed."""
-    pre = argparse.ArgumentParser(add_help=False)
+    pre = ArgumentParser(prog="peg train", add_help=False)
     pre.add_argument("--env", default="pointmaze")
     pre.add_argument("--preset", nargs="+", default=["cpu"])
     pre.add_argument("--method", default="peg")
@@ -79,13 +86,15 @@ def cmd_train(args: Sequence[str]) -> int:
 
 
 def cmd_eval(args: Sequence[str]) -> int:
-    parser = argparse.ArgumentParser(
+    parser = ArgumentParser(
         prog="peg eval", description="Evaluate a run's latest checkpoint."
     )
     parser.add_argument("--logdir", required=True, help="run directory")
     parser.add_argument("--episodes", type=int, default=None, help="episodes per goal")
     parser.add_argument("--seed", type=int, default=0)
     ns = parser.parse_args(list(args))
+    if ns.episodes is not None and ns.episodes <= 0:
+        raise PegError(f"--episodes must be a positive integer, got {ns.episodes}")
     from peg.run.evaluate import evaluate_run
 
     print(json.dumps(evaluate_run(Path(ns.logdir), ns.episodes, ns.seed)))
@@ -93,7 +102,7 @@ def cmd_eval(args: Sequence[str]) -> int:
 
 
 def cmd_envs(args: Sequence[str]) -> int:
-    argparse.ArgumentParser(prog="peg envs", description="List the environments.").parse_args(
+    ArgumentParser(prog="peg envs", description="List the environments.").parse_args(
         list(args)
     )
     from rich.console import Console
@@ -116,7 +125,7 @@ def cmd_envs(args: Sequence[str]) -> int:
 
 
 def cmd_bench(args: Sequence[str]) -> int:
-    parser = argparse.ArgumentParser(
+    parser = ArgumentParser(
         prog="peg bench",
         description="Benchmarks. `update`: seconds per update of a preset, its FLOPs and the "
         "fraction of the measured matmul rate; every `peg train` option selects the config.",
@@ -140,7 +149,7 @@ def cmd_bench(args: Sequence[str]) -> int:
 
 
 def cmd_figures(args: Sequence[str]) -> int:
-    parser = argparse.ArgumentParser(
+    parser = ArgumentParser(
         prog="peg figures",
         description="Figures of a run's latest checkpoint (open-loop prediction, final states, "
         "an evaluation GIF, replay memory) into LOGDIR/figures/; nothing else is written.",

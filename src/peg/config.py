@@ -8,6 +8,8 @@ values for that environment), then the budget presets named by ``--preset`` (``d
 from __future__ import annotations
 
 import dataclasses
+import types
+import typing
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -403,11 +405,14 @@ def validate(cfg: Config) -> None:
         "max_faults": cfg.max_faults,
         "model.deter": cfg.model.deter,
         "model.stoch": cfg.model.stoch,
+        "model.hidden": cfg.model.hidden,
         "model.units": cfg.model.units,
         "model.cnn_depth": cfg.model.cnn_depth,
         "behavior.units": cfg.behavior.units,
         "behavior.horizon": cfg.behavior.horizon,
         "behavior.ensemble": cfg.behavior.ensemble,
+        "behavior.slow_target_every": cfg.behavior.slow_target_every,
+        "behavior.td_positives": cfg.behavior.td_positives,
         "planner.samples": cfg.planner.samples,
         "planner.iterations": cfg.planner.iterations,
         "planner.horizon": cfg.planner.horizon,
@@ -429,9 +434,36 @@ def validate(cfg: Config) -> None:
         "pretrain": cfg.pretrain,
         "replay_search.top_k": cfg.replay_search.top_k,
         "density.rtol": cfg.density.rtol,
+        "recent_window": cfg.recent_window,
+        "model.layers": cfg.model.layers,
+        "model.free_nats": cfg.model.free_nats,
+        "behavior.layers": cfg.behavior.layers,
+        "behavior.imagine_starts": cfg.behavior.imagine_starts,
+        "behavior.td_negative_factor": cfg.behavior.td_negative_factor,
+        "go_explore.goal_steps": cfg.go_explore.goal_steps,
+        "planner.last_returns": cfg.planner.last_returns,
     }.items():
         if value < 0:
             raise ConfigError(f"{name} must be >= 0, got {value}")
+    for name, value in {
+        "model.lr": cfg.model.lr,
+        "model.eps": cfg.model.eps,
+        "model.grad_clip": cfg.model.grad_clip,
+        "behavior.actor_lr": cfg.behavior.actor_lr,
+        "behavior.critic_lr": cfg.behavior.critic_lr,
+        "behavior.td_lr": cfg.behavior.td_lr,
+        "behavior.ensemble_lr": cfg.behavior.ensemble_lr,
+        "behavior.grad_clip": cfg.behavior.grad_clip,
+        "planner.init_std": cfg.planner.init_std,
+        "planner.mppi_gamma": cfg.planner.mppi_gamma,
+    }.items():
+        if not value > 0:
+            raise ConfigError(f"{name} must be > 0, got {value}")
+    if not 0 <= cfg.seed < 2**32:
+        raise ConfigError(f"seed must be in [0, 2**32), got {cfg.seed}")
+    if not cfg.logdir.strip():
+        raise ConfigError("logdir must not be empty")
+    _check_seq_len(cfg)
     if cfg.density.bandwidth <= 0:
         raise ConfigError(f"density.bandwidth must be > 0, got {cfg.density.bandwidth}")
     if cfg.behavior.ensemble < 2:
@@ -453,6 +485,20 @@ def validate(cfg: Config) -> None:
     picker_and_schedule(cfg)
 
 
+def _check_seq_len(cfg: Config) -> None:
+    """A training sequence needs one transition and must fit inside one episode."""
+    from peg.envs.registry import env_info
+
+    if cfg.seq_len < 2:
+        raise ConfigError(f"seq_len must be >= 2 (one transition), got {cfg.seq_len}")
+    rows = env_info(cfg.env).episode_length + 1
+    if cfg.seq_len > rows:
+        raise ConfigError(
+            f"seq_len {cfg.seq_len} can never be sampled: episodes of {cfg.env!r} have "
+            f"{rows} rows (episode length {rows - 1} + 1)"
+        )
+
+
 def to_dict(cfg: Config) -> dict[str, Any]:
     """A plain nested dict (tuples as lists) for YAML."""
 
@@ -464,6 +510,28 @@ def to_dict(cfg: Config) -> dict[str, Any]:
         return value
 
     return plain(dataclasses.asdict(cfg))
+
+
+def _type_ok(hint: Any, value: Any) -> bool:
+    """Whether a YAML value fits a field's annotation (ints are accepted for floats)."""
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if origin is Literal:
+        return value in args
+    if origin in (typing.Union, types.UnionType):
+        return any(_type_ok(h, value) for h in args)
+    if hint is type(None):
+        return value is None
+    if origin is tuple:
+        return isinstance(value, list | tuple) and all(_type_ok(args[0], v) for v in value)
+    if hint is bool:
+        return isinstance(value, bool)
+    if hint is int:
+        return isinstance(value, int) and not isinstance(value, bool)
+    if hint is float:
+        return isinstance(value, int | float) and not isinstance(value, bool)
+    if hint is str:
+        return isinstance(value, str)
+    return True
 
 
 def from_dict(data: dict[str, Any]) -> Config:
@@ -480,11 +548,19 @@ def from_dict(data: dict[str, Any]) -> Config:
             raise ConfigError(f"unknown config field {prefix + sorted(unknown)[0]!r}")
         kwargs = {}
         default = cls()
+        hints = typing.get_type_hints(cls)
         for name, value in values.items():
             current = getattr(default, name)
             if dataclasses.is_dataclass(current):
                 kwargs[name] = build(type(current), value, f"{prefix}{name}.")
-            elif isinstance(current, tuple) or (name == "init_mean" and isinstance(value, list)):
+                continue
+            if not _type_ok(hints[name], value):
+                shown = repr(value) if len(repr(value)) <= 60 else repr(value)[:57] + "..."
+                hint = hints[name]
+                expected = getattr(hint, "__name__", None) if isinstance(hint, type) else None
+                expected = expected or str(hint).replace("typing.", "")
+                raise ConfigError(f"config field {prefix + name!r} is {shown}, expected {expected}")
+            if isinstance(current, tuple) or (name == "init_mean" and isinstance(value, list)):
                 kwargs[name] = tuple(value) if isinstance(value, list) else value
             else:
                 kwargs[name] = value
