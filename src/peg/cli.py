@@ -86,9 +86,7 @@ def cmd_train(args: Sequence[str]) -> int:
 
 
 def cmd_eval(args: Sequence[str]) -> int:
-    parser = ArgumentParser(
-        prog="peg eval", description="Evaluate a run's latest checkpoint."
-    )
+    parser = ArgumentParser(prog="peg eval", description="Evaluate a run's latest checkpoint.")
     parser.add_argument("--logdir", required=True, help="run directory")
     parser.add_argument("--episodes", type=int, default=None, help="episodes per goal")
     parser.add_argument("--seed", type=int, default=0)
@@ -102,9 +100,7 @@ def cmd_eval(args: Sequence[str]) -> int:
 
 
 def cmd_envs(args: Sequence[str]) -> int:
-    ArgumentParser(prog="peg envs", description="List the environments.").parse_args(
-        list(args)
-    )
+    ArgumentParser(prog="peg envs", description="List the environments.").parse_args(list(args))
     from rich.console import Console
     from rich.table import Table
 
