@@ -66,10 +66,15 @@ def parse_train_config(args: Sequence[str]):
 
 def _tyro_error(text: str) -> str:
     """Condense tyro's boxed parse error into one line."""
+    # rich draws the box with unicode lines on a terminal or pipe, with dashes elsewhere.
     lines = [ln.strip(" │╭╮╰╯─") for ln in text.splitlines()]
     lines = [
-        ln for ln in lines if ln and not ln.startswith(("For full helptext", "Usage", "usage"))
+        ln
+        for ln in lines
+        if ln.strip("-─ ") and not ln.startswith(("For full helptext", "Usage", "usage"))
     ]
+    if len(lines) > 1:
+        lines = lines[1:]  # the box title ("Value error", ...) repeats what follows
     return " ".join(" ".join(lines).split()) or "invalid arguments (see peg train --help)"
 
 
