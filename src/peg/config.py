@@ -235,7 +235,10 @@ class Config:
 
 
 # Fields that may differ between the saved config and a resumed run without --force-config.
-RESUMABLE_CHANGES = frozenset({"steps", "force_config", "progress", "device", "max_faults"})
+# `logdir`: a run directory that was moved or copied is still the same run.
+RESUMABLE_CHANGES = frozenset(
+    {"steps", "force_config", "progress", "device", "max_faults", "logdir"}
+)
 
 METHODS: dict[str, tuple[str, str]] = {
     "peg": ("peg", "go-explore"),
