@@ -47,7 +47,8 @@ def test_logger_repairs_half_written_tail_and_keeps_it(tmp_path):
     logger.close()
     lines = path.read_text().splitlines()
     assert lines == ['{"step": 1, "a": 1.0}', '{"step": 3, "a": 3.0}']
-    assert (tmp_path / "metrics.jsonl.partial").read_text() == '{"step": 2, "a"'
+    # Appended, one cut line per line: a later repair never overwrites an earlier one.
+    assert (tmp_path / "metrics.jsonl.partial").read_text() == '{"step": 2, "a"\n'
 
 
 def test_goal_map_shows_goals_and_reached_positions(tmp_path):

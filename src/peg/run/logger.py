@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
 from pathlib import Path
 from typing import Any
+
+from peg.errors import WriteError
 
 
 def read_metrics(path: Path) -> list[dict[str, Any]]:
@@ -88,8 +91,14 @@ class Logger:
         event = {"step": int(step)}
         for k, v in metrics.items():
             event[k] = v if not isinstance(v, float) or math.isfinite(v) else str(v)
-        self._file.write(json.dumps(event) + "\n")
-        self._file.flush()
+        try:
+            self._file.write(json.dumps(event) + "\n")
+            self._file.flush()
+        except OSError as e:
+            raise WriteError(
+                f"could not write {self.path} ({e.strerror or e}); the events before are intact "
+                "(a half-written last line is set aside on resume)"
+            ) from e
         if self._tb is not None:
             for k, v in metrics.items():
                 if isinstance(v, int | float) and not isinstance(v, bool):
@@ -97,6 +106,8 @@ class Logger:
             self._tb.flush()
 
     def close(self) -> None:
-        self._file.close()
+        # After a write error (already reported) closing flushes again and fails again.
+        with contextlib.suppress(OSError):
+            self._file.close()
         if self._tb is not None:
             self._tb.close()

@@ -141,10 +141,12 @@ class Trainer:
                 self.agent.load_full_state(state["agent"])
                 self.picker.load_state_dict(state["picker"])
             except (RuntimeError, KeyError, ValueError) as e:
-                msg = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+                # torch lists the mismatches one per line below a header; name the first.
+                lines = [ln.strip() for ln in str(e).strip().splitlines()] or [type(e).__name__]
+                msg = lines[1] if len(lines) > 1 and lines[0].endswith(":") else lines[0]
                 raise ConfigError(
                     f"the checkpoint in {self.logdir / 'checkpoints'} does not fit this config "
-                    f"({msg[:160]}); a run with other model sizes needs a new logdir"
+                    f"({msg[:200]}); a run with other model sizes needs a new logdir"
                 ) from e
             self.replay.load_state_dict(state["replay"])
             self.rng.bit_generator.state = state["rng"]
