@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import pytest
 import torch
+from faultkit import TALLY, peg, train_args
 
 from peg.errors import NumericalFaultError
 from peg.run.trainer import Trainer
@@ -36,5 +37,19 @@ def test_run_stops_after_consecutive_faults_without_overwriting_checkpoint(debug
     trainer.train_batch = poisoned
     with pytest.raises(NumericalFaultError, match="3 consecutive updates"):
         trainer.train()
+    TALLY["numerical faults injected"] += 3
     after = sorted((tmp_path / "run" / "checkpoints").glob("ckpt-*.pt"))
     assert {p.name: p.read_bytes() for p in after} == saved
+
+
+def test_diverging_run_stops_with_one_line_and_exit_2(tmp_path):
+    """No hook needed: a learning rate of 1e30 makes every update non-finite."""
+    logdir = tmp_path / "run"
+    out = peg(*train_args(logdir, 400, "--model.lr", "1e30", "--max-faults", "2"))
+    assert out.returncode == 2, out.stderr
+    lines = [ln for ln in out.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "Traceback" not in out.stderr, out.stderr
+    assert lines[0].startswith("peg: error: 2 consecutive updates had non-finite losses")
+    assert "stopped without saving, no checkpoint had been written yet" in lines[0]
+    assert not list(logdir.glob("checkpoints/ckpt-*"))
+    TALLY["numerical faults injected"] += 2
