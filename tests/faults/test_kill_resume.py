@@ -26,9 +26,9 @@ from faultkit import (
 from peg.run.logger import read_metrics
 from peg.run.trainer import Trainer
 
-KILL_STEPS = 700
+KILL_STEPS = 800
 # (fault point, most occurrences to wait for, pause at the point in seconds). "anytime" kills
-# at a random moment after the first batch of episodes started, without any pause.
+# at a random moment after a batch of episodes started, without any pause.
 # The order and the counts keep every kill well before the end of the run.
 KILLS = [
     ("episode-write", 3, 0.5),
@@ -36,6 +36,8 @@ KILLS = [
     ("anytime", 1, 0.0),
     ("checkpoint-write", 2, 0.5),
     ("collect", 2, 0.3),
+    ("anytime", 1, 0.0),
+    ("checkpoint-write", 1, 0.5),
     ("update", 3, 0.3),
 ]
 TEMP_OF = {"episode-write": "replay/*.npz.tmp", "checkpoint-write": "checkpoints/*.pt.tmp"}
@@ -62,6 +64,8 @@ def test_sigkill_at_random_moments_loses_nothing(tmp_path):
             assert list(logdir.glob(TEMP_OF[phase])), f"no temp file after a kill at {phase}"
         now = check_run_dir(logdir)
         check_nothing_lost(seen, logdir)
+        TALLY["episode files re-checked intact after a kill"] += len(seen["episodes"])
+        TALLY["metrics lines re-checked kept after a kill"] += len(seen["metrics_lines"])
         seen = {
             "episodes": {**seen["episodes"], **now["episodes"]},
             "metrics_lines": seen["metrics_lines"] + now["metrics_lines"],
@@ -77,7 +81,10 @@ def test_sigkill_at_random_moments_loses_nothing(tmp_path):
     assert out.returncode == 0, out.stderr
     check_finished_run(logdir, KILL_STEPS)
     check_nothing_lost(seen, logdir)
-    TALLY["episodes checked after kills"] += len(seen["episodes"])
+    TALLY["episode files re-checked intact after a kill"] += len(seen["episodes"])
+    TALLY["metrics lines re-checked kept after a kill"] += len(seen["metrics_lines"])
+    TALLY["episodes on disk after the kill test (all checked)"] += len(episode_files(logdir))
+    TALLY["data lost"] += 0  # every check above asserts it
 
 
 def test_sigterm_and_sigint_save_and_resume_exactly(reference_run, tmp_path):
