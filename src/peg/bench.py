@@ -104,3 +104,106 @@ def bench_update(cfg: Config, warmup: int = 1, repeats: int = 5) -> dict[str, An
         "flop_floor_s": flops / rates[precision],
         "achieved_fraction": (flops / rates[precision]) / sec,
     }
+
+
+def _timed(fn: Any, *args: Any) -> float:
+    start = time.perf_counter()
+    fn(*args)
+    return (time.perf_counter() - start) * 1e3
+
+
+def random_replay(env_name: str, steps: int, seed: int = 0) -> Any:
+    """An in-memory replay of random-action episodes (at least `steps` steps)."""
+    from peg.replay import Replay
+    from peg.run.driver import rollout
+    from peg.run.schedules import EpisodePlan
+
+    envs = [make_env(env_name) for _ in range(8)]
+    replay = Replay(10 * steps)
+    rng = np.random.default_rng(seed)
+    plans = [EpisodePlan(achiever_first=True, hand_over=True)] * len(envs)
+    goal = envs[0].eval_goals()[0]
+    while replay.num_steps < steps:
+        seeds = rng.integers(2**31, size=len(envs))
+        for ep in rollout(envs, None, plans, lambda i, lat, s: goal, seeds, rng=rng):
+            replay.add(ep)
+    return replay
+
+
+def bench_pickers(
+    cfg: Config, repeats: int = 5, novelty_sizes: tuple[int, ...] = (1_000, 10_000, 100_000)
+) -> list[dict[str, Any]]:
+    """Per-pick latency of every goal picker and its share of the training loop's time.
+
+    `ms_per_pick` is amortised over the picker's cycle: the PEG planner searches once every
+    `planner.research_every` picks and samples its Gaussian in between; MEGA and Skew-Fit refit
+    their KDE every `density.refit_every` picks. `loop_share` = pick time / (pick time + one
+    training episode), where a training episode costs `episode_length / train_every` updates
+    (timed with `bench_update` in the same run) plus collecting it with the agent (timed too).
+    """
+    from peg.goals.base import PickContext
+    from peg.goals.registry import make_picker, picker_names
+    from peg.run.driver import HandOver, rollout
+    from peg.run.schedules import EpisodePlan
+
+    device = pick_device(cfg.device)
+    precision = resolve_precision(cfg.precision, device)
+    env = make_env(cfg.env)
+    torch.manual_seed(cfg.seed)
+    agent = Agent(obs_spec(env), cfg, device, precision)
+    replay = random_replay(cfg.env, 10_000, cfg.seed)
+    obs, info = env.reset(seed=cfg.seed)
+    latent = agent.observe(agent.initial(1), obs[env.obs_key][None], np.ones(1, bool))
+
+    def context() -> PickContext:
+        return PickContext(agent, env, replay, latent, info["state"], np.random.default_rng(0))
+
+    sec_per_update = bench_update(cfg, warmup=1, repeats=1)["sec_per_update"]
+    envs = [make_env(cfg.env) for _ in range(cfg.envs)]
+    plans = [EpisodePlan(achiever_first=True, hand_over=True)] * len(envs)
+    ge = cfg.go_explore
+    goal = env.eval_goals()[0]
+    collect_ms = _timed(
+        rollout,
+        envs,
+        agent,
+        plans,
+        lambda i, lat, s: goal,
+        list(range(len(envs))),
+        HandOver(ge.goal_steps, ge.subgoal_threshold),
+    ) / len(envs)
+    episode_ms = env.episode_length / cfg.train_every * sec_per_update * 1e3 + collect_ms
+    cycles = {
+        "peg": cfg.planner.research_every,
+        "mega": cfg.density.refit_every,
+        "skewfit": cfg.density.refit_every,
+    }
+
+    def measure(name: str, picker: Any, extra: dict[str, Any]) -> dict[str, Any]:
+        ctx = context()
+        first = _timed(picker.pick, ctx)  # includes a search / KDE fit where the picker has one
+        steady = float(np.median([_timed(picker.pick, ctx) for _ in range(repeats)]))
+        cycle = cycles.get(name, 1)
+        per_pick = (first + (cycle - 1) * steady) / cycle if cycle > 1 else steady
+        return {
+            "picker": name,
+            **extra,
+            "ms_per_pick": per_pick,
+            "ms_first_pick": first,
+            "ms_steady_pick": steady,
+            "cycle": cycle,
+            "loop_share": per_pick / (per_pick + episode_ms),
+        }
+
+    rows = [measure(n, make_picker(n, cfg, env), {}) for n in picker_names() if n != "novelty"]
+    rng = np.random.default_rng(cfg.seed)
+    for size in novelty_sizes:
+        cfg.novelty.buffer_size = size
+        picker = make_picker("novelty", cfg, env)
+        for point in rng.uniform(env.goal_low, env.goal_high, (size, len(env.goal_low))):
+            picker.buffer.add(point.astype(np.float32))
+        picker.pick(context())  # builds the nearest-neighbour index once, as in a long run
+        rows.append(measure("novelty", picker, {"buffer": size}))
+    for row in rows:
+        row.update(episode_ms=episode_ms, sec_per_update=sec_per_update, preset=list(cfg.preset))
+    return rows

@@ -128,24 +128,37 @@ def cmd_envs(args: Sequence[str]) -> int:
 def cmd_bench(args: Sequence[str]) -> int:
     parser = ArgumentParser(
         prog="peg bench",
-        description="Benchmarks. `update`: seconds per update of a preset, its FLOPs and the "
-        "fraction of the measured matmul rate; every `peg train` option selects the config.",
+        description="Benchmarks; every `peg train` option selects the config. `update`: seconds "
+        "per update of a preset, its FLOPs and the fraction of the measured matmul rate. "
+        "`pickers`: milliseconds per pick of every goal picker and its share of the loop.",
     )
-    parser.add_argument("what", choices=["update"])
-    parser.add_argument("--json", action="store_true", help="print one JSON object")
-    parser.add_argument("--repeats", type=int, default=5, help="timed updates (median)")
+    parser.add_argument("what", choices=["update", "pickers"])
+    parser.add_argument("--json", action="store_true", help="print JSON (pickers: a list)")
+    parser.add_argument("--repeats", type=int, default=5, help="timed repetitions (median)")
     ns, rest = parser.parse_known_args(list(args))
     if ns.repeats <= 0:
         raise PegError(f"--repeats must be a positive integer, got {ns.repeats}")
     cfg = parse_train_config(rest)
-    from peg.bench import bench_update
+    from peg.bench import bench_pickers, bench_update
 
-    result = bench_update(cfg, repeats=ns.repeats)
+    if ns.what == "update":
+        result = bench_update(cfg, repeats=ns.repeats)
+        if ns.json:
+            print(json.dumps(result))
+        else:
+            for k, v in result.items():
+                print(f"{k:>20}: {v:.4g}" if isinstance(v, float) else f"{k:>20}: {v}")
+        return 0
+    rows = bench_pickers(cfg, repeats=ns.repeats)
     if ns.json:
-        print(json.dumps(result))
+        print(json.dumps(rows))
     else:
-        for k, v in result.items():
-            print(f"{k:>20}: {v:.4g}" if isinstance(v, float) else f"{k:>20}: {v}")
+        for row in rows:
+            buffer = f" (buffer {row['buffer']})" if "buffer" in row else ""
+            print(
+                f"{row['picker'] + buffer:>26}: {row['ms_per_pick']:10.3f} ms/pick, "
+                f"loop share {row['loop_share']:.2e}"
+            )
     return 0
 
 
