@@ -16,6 +16,7 @@ import pytest
 from peg.envs.registry import make_env
 from peg.report import figures
 from peg.run.driver import rollout
+from peg.run.evaluate import goal_episodes
 from peg.run.schedules import EpisodePlan
 
 PEG = [sys.executable, "-m", "peg.cli"]
@@ -110,7 +111,7 @@ def test_state_env_figures_use_the_renderer(tmp_path, agent, maze):
     pred = figures.open_loop(agent, ep, "state", 5)
     assert pred.shape == ep["state"].shape and pred.dtype == np.float32
     goals = maze.eval_goals()[:3]
-    episodes = figures.eval_episodes(agent, [maze, make_env("pointmaze")], goals)
+    episodes = goal_episodes([maze, make_env("pointmaze")], agent, goals, np.random.default_rng(0))
     assert [tuple(e["goal"]) for e in episodes] == [tuple(g) for g in goals]
     out = figures.final_states_figure(maze, goals, episodes, tmp_path / "fs.png")
     assert iio.imread(out).shape[:2] == panel_grid_size(2, 3)

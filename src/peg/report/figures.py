@@ -28,9 +28,8 @@ from peg.envs.base import GoalEnv
 from peg.envs.pointmaze import HUMAN_IMAGE_SIZE
 from peg.replay import Replay
 from peg.run.driver import rollout
-from peg.run.schedules import EpisodePlan
+from peg.run.evaluate import ACHIEVER_ONLY, goal_episodes
 
-ACHIEVER_ONLY = EpisodePlan(achiever_first=True, hand_over=False)
 _EPISODE_FILE = re.compile(r"^ep-(\d+)-(\d+)\.npz$")
 PANEL_INCHES = 1.1
 """Side of one image panel in the image-grid figures."""
@@ -217,26 +216,6 @@ def open_loop_figure(
 
 
 # ----------------------------------------------------------------------------- final states
-def eval_episodes(
-    agent: Agent, envs: Sequence[GoalEnv], goals: np.ndarray, seed: int = 0
-) -> list[dict[str, np.ndarray]]:
-    """One deterministic achiever episode per goal (ending on success, as in evaluation)."""
-    rng = np.random.default_rng(seed)
-    episodes = []
-    for start in range(0, len(goals), len(envs)):
-        chunk = goals[start : start + len(envs)]
-        episodes += rollout(
-            envs[: len(chunk)],
-            agent,
-            [ACHIEVER_ONLY] * len(chunk),
-            lambda i, _lat, _state, chunk=chunk: chunk[i],
-            seeds=rng.integers(2**31, size=len(chunk)),
-            sample=False,
-            stop_on_success=True,
-        )
-    return episodes
-
-
 def plot_final_states(
     goal_images: Sequence[np.ndarray],
     final_images: Sequence[np.ndarray],
@@ -382,7 +361,7 @@ def make_figures(
         raise RunDirError(f"{str(replay_dir)!r} has no readable episode {episode}")
     written["open_loop"] = str(open_loop_figure(agent, env, ep, out / "open_loop.png", context))
     envs = [env] + [make_env(cfg.env) for _ in range(len(goals) - 1)]
-    episodes = eval_episodes(agent, envs, goals, seed)
+    episodes = goal_episodes(envs, agent, goals, np.random.default_rng(seed))
     written["final_states"] = str(
         final_states_figure(env, goals, episodes, out / "final_states.png")
     )

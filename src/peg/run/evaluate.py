@@ -17,29 +17,35 @@ from peg.run.schedules import EpisodePlan
 ACHIEVER_ONLY = EpisodePlan(achiever_first=True, hand_over=False)
 
 
-def evaluate(
-    envs: Sequence[GoalEnv], agent: Agent, episodes: int, rng: np.random.Generator
-) -> dict[str, object]:
-    """Success per goal (mean over `episodes`, each the max over its steps) and their mean.
-
-    Evaluation episodes end on success. Goals run `len(envs)` at a time.
-    """
-    goals = envs[0].eval_goals()
-    jobs = [g for g in range(len(goals)) for _ in range(episodes)]
-    success = np.zeros(len(goals))
-    for start in range(0, len(jobs), len(envs)):
-        chunk = jobs[start : start + len(envs)]
-        eps = rollout(
+def goal_episodes(
+    envs: Sequence[GoalEnv], agent: Agent, goals: np.ndarray, rng: np.random.Generator
+) -> list[dict[str, np.ndarray]]:
+    """One deterministic achiever episode per goal (rows of `goals`), `len(envs)` at a time;
+    episodes end on success."""
+    episodes: list[dict[str, np.ndarray]] = []
+    for start in range(0, len(goals), len(envs)):
+        chunk = goals[start : start + len(envs)]
+        episodes += rollout(
             envs[: len(chunk)],
             agent,
             [ACHIEVER_ONLY] * len(chunk),
-            lambda i, _lat, _state, chunk=chunk: goals[chunk[i]],
+            lambda i, _lat, _state, chunk=chunk: chunk[i],
             seeds=rng.integers(2**31, size=len(chunk)),
             sample=False,
             stop_on_success=True,
         )
-        for g, ep in zip(chunk, eps, strict=True):
-            success[g] += float(ep["success"].any()) / episodes
+    return episodes
+
+
+def evaluate(
+    envs: Sequence[GoalEnv], agent: Agent, episodes: int, rng: np.random.Generator
+) -> dict[str, object]:
+    """Success per goal (mean over `episodes`, each the max over its steps) and their mean."""
+    goals = envs[0].eval_goals()
+    jobs = np.repeat(np.arange(len(goals)), episodes)
+    success = np.zeros(len(goals))
+    for g, ep in zip(jobs, goal_episodes(envs, agent, goals[jobs], rng), strict=True):
+        success[g] += float(ep["success"].any()) / episodes
     return {
         "success_mean": float(success.mean()),
         "success_per_goal": [float(s) for s in success],
