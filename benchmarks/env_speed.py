@@ -1,10 +1,12 @@
-"""Point Maze speed: env steps/s of the vectorised core and of the gymnasium env.
+"""Environment speed: env steps/s of the Point Maze core and of each gymnasium env.
 
 Run: .venv/bin/python benchmarks/env_speed.py
+(The MuJoCo rows need the `mujoco` extra and are left out without it.)
 """
 
 from __future__ import annotations
 
+import importlib.util
 import time
 from collections.abc import Callable
 
@@ -42,17 +44,27 @@ def core_stepper(n: int, pixel: bool) -> Callable[[], None]:
     return step
 
 
-def env_stepper(name: str) -> Callable[[], None]:
+def env_stepper(name: str, render: bool = False) -> Callable[[], None]:
+    """Random actions, resetting at truncation; ``render``: also a 64x64 ``render_frame()``
+    (MuJoCo envs) every step."""
     env = make_env(name)
     env.reset(seed=0)
     env.action_space.seed(0)
 
     def step() -> None:
         _, _, _, truncated, _ = env.step(env.action_space.sample())
+        if render:
+            env.render_frame()
         if truncated:
             env.reset()
 
     return step
+
+
+def mujoco_available() -> bool:
+    # Not imported here: peg's MuJoCo modules must be the first to import mujoco (they choose the
+    # headless GL backend).
+    return importlib.util.find_spec("mujoco") is not None
 
 
 def main() -> None:
@@ -66,6 +78,12 @@ def main() -> None:
     for name in ("pointmaze", "pointmaze-pixel"):
         kind = "pixel (64x64 render)" if name.endswith("pixel") else "state"
         rows.append((f"`make_env({name!r})`, single", kind, steps_per_second(env_stepper(name), 1)))
+    if mujoco_available():
+        for name in ("walker",):
+            for render in (False, True):
+                kind = "state + 64x64 frame" if render else "state"
+                rate = steps_per_second(env_stepper(name, render), 1, min_time=3.0)
+                rows.append((f"`make_env({name!r})`, single", kind, rate))
     print("| simulator | observation | env steps/s |")
     print("|---|---|---:|")
     for sim, kind, rate in rows:

@@ -278,6 +278,29 @@ ENV_PRESETS["pointmaze-pixel"] = {
     "replay_capacity": 1_000_000,
 }
 
+# Walker (PEG_FACTS sections 2, 3, 6): MPPI from a Gaussian at the current observation, the
+# fitness on the last 10 lambda-returns, negatives for D, evaluation every 66 episodes with 10
+# episodes per goal.
+ENV_PRESETS["walker"] = {
+    "behavior.actor_entropy": 1e-5,
+    "behavior.td_negative_factor": 0.1,
+    "behavior.discount": 0.99,
+    "go_explore.goal_steps": 75,
+    "go_explore.subgoal_threshold": 2.0,
+    "planner.kind": "mppi",
+    "planner.mppi_gamma": 2.0,
+    "planner.samples": 500,
+    "planner.iterations": 5,
+    "planner.horizon": 75,
+    "planner.init_mean": None,
+    "planner.init_std": 5.0,
+    "planner.last_returns": 10,
+    "recent_window": 666,
+    "replay_capacity": 2_000_000,
+    "eval_every": 66,
+    "eval_episodes": 10,
+}
+
 # Budget-preset fields that size the conv networks. They apply to image environments only: a
 # state environment keeps their defaults, so pixel sizes in a preset never change a state run's
 # config (nor its resume check).
@@ -341,6 +364,8 @@ BUDGET_PRESETS: dict[str, dict[str, Any]] = {
         "density.refit_every": 3,
         "replay_search.candidates": 20,
         "eval_every": 6,
+        # One episode per goal even where the environment preset asks for more (walker: 10).
+        "eval_episodes": 1,
         "checkpoint_every": 2,
         "log_every": 2,
         # Image environments only (CNN_FIELDS).

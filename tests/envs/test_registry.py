@@ -11,10 +11,11 @@ from peg.errors import MissingExtraError, PegError, UnknownNameError
 
 
 def test_names_and_unknown_name() -> None:
-    assert env_names() == ["pointmaze", "pointmaze-pixel"]
+    names = env_names()
+    assert names[:2] == ["pointmaze", "pointmaze-pixel"] and "walker" in names
     with pytest.raises(UnknownNameError) as excinfo:
         make_env("foo")
-    assert str(excinfo.value) == "unknown env 'foo'; valid choices: pointmaze, pointmaze-pixel"
+    assert str(excinfo.value) == f"unknown env 'foo'; valid choices: {', '.join(names)}"
     assert isinstance(excinfo.value, ValueError) and isinstance(excinfo.value, PegError)
     with pytest.raises(UnknownNameError):
         env_info("foo")

@@ -63,6 +63,16 @@ ENV_SPECS: dict[str, EnvInfo] = {
             action_space=_POINTMAZE_ACTIONS,
             kwargs={"pixel": True},
         ),
+        EnvInfo(
+            name="walker",
+            obs_kind="state",
+            episode_length=150,
+            num_eval_goals=4,
+            description="dm_control planar walker, observation 9-d qpos, goals x = +-6, +-12 m",
+            extra="mujoco",
+            entry_point="peg.envs.walker:WalkerEnv",
+            action_space="Box(-1.0, 1.0, (6,), float32)",
+        ),
     )
 }
 
