@@ -79,7 +79,7 @@ def main() -> None:
         kind = "pixel (64x64 render)" if name.endswith("pixel") else "state"
         rows.append((f"`make_env({name!r})`, single", kind, steps_per_second(env_stepper(name), 1)))
     if mujoco_available():
-        for name in ("walker",):
+        for name in ("walker", "antmaze"):
             for render in (False, True):
                 kind = "state + 64x64 frame" if render else "state"
                 rate = steps_per_second(env_stepper(name, render), 1, min_time=3.0)

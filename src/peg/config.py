@@ -301,6 +301,32 @@ ENV_PRESETS["walker"] = {
     "eval_episodes": 10,
 }
 
+# Ant Maze (PEG_FACTS sections 1-3, 6): MPPI from a Gaussian at the standing pose at the start
+# (0, 0), heading 0, zero velocity (peg.envs.antmaze.standing_pose(0, 0, 0)), std 10; discount
+# 0.996; evaluation every 40 episodes with 10 episodes per goal.
+ENV_PRESETS["antmaze"] = {
+    "behavior.actor_entropy": 1e-5,
+    "behavior.td_negative_factor": 0.1,
+    "behavior.discount": 0.996,
+    "go_explore.goal_steps": 150,
+    "go_explore.subgoal_threshold": 2.0,
+    "planner.kind": "mppi",
+    "planner.mppi_gamma": 2.0,
+    "planner.samples": 500,
+    "planner.iterations": 5,
+    "planner.horizon": 150,
+    # xyz and orientation quaternion, the 8 joints, 14 zero velocities.
+    "planner.init_mean": (0.0, 0.0, 0.55, 1.0, 0.0, 0.0, 0.0)
+    + (0.0, 1.0, 0.0, -1.0, 0.0, -1.0, 0.0, 1.0)
+    + (0.0,) * 14,
+    "planner.init_std": 10.0,
+    "planner.last_returns": 10,
+    "recent_window": 200,
+    "replay_capacity": 2_000_000,
+    "eval_every": 40,
+    "eval_episodes": 10,
+}
+
 # Budget-preset fields that size the conv networks. They apply to image environments only: a
 # state environment keeps their defaults, so pixel sizes in a preset never change a state run's
 # config (nor its resume check).

@@ -73,6 +73,16 @@ ENV_SPECS: dict[str, EnvInfo] = {
             entry_point="peg.envs.walker:WalkerEnv",
             action_space="Box(-1.0, 1.0, (6,), float32)",
         ),
+        EnvInfo(
+            name="antmaze",
+            obs_kind="state",
+            episode_length=500,
+            num_eval_goals=32,
+            description="MuJoCo ant in a 5x6 maze of 2 m cells, observation 29-d qpos + qvel",
+            extra="mujoco",
+            entry_point="peg.envs.antmaze:AntMazeEnv",
+            action_space="Box(-1.0, 1.0, (8,), float32)",
+        ),
     )
 }
 
