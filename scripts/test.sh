@@ -3,7 +3,7 @@
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
-bash scripts/bootstrap.sh "dev,mujoco"
+bash scripts/bootstrap.sh "dev,mujoco,mario"
 .venv/bin/ruff check src tests benchmarks
 .venv/bin/ruff format --check src tests benchmarks
 # pytest exits 5 when it collects no test; that must fail, so no special case is made for it.

@@ -301,6 +301,20 @@ ENV_PRESETS["walker"] = {
     "eval_episodes": 10,
 }
 
+# Mario (PEG_FACTS sections 5, 8): the original's LEXA conv depth 16, 3 ensemble heads, replay
+# capacity 1e5 steps, batches of 16 x 50. The pixel-PEG fork's goal picker is replay search: pass
+# --picker replay-search (the method stays peg).
+ENV_PRESETS["mario"] = {
+    "model.cnn_depth": 16,
+    "behavior.ensemble": 3,
+    "replay_capacity": 100_000,
+    "batch": 16,
+    "seq_len": 50,
+    # The goal space is (x, y, world, stage); the PEG planner (unused with replay search) starts
+    # at the current observation.
+    "planner.init_mean": None,
+}
+
 # Ant Maze (PEG_FACTS sections 1-3, 6): MPPI from a Gaussian at the standing pose at the start
 # (0, 0), heading 0, zero velocity (peg.envs.antmaze.standing_pose(0, 0, 0)), std 10; discount
 # 0.996; evaluation every 40 episodes with 10 episodes per goal.

@@ -83,6 +83,16 @@ ENV_SPECS: dict[str, EnvInfo] = {
             entry_point="peg.envs.antmaze:AntMazeEnv",
             action_space="Box(-1.0, 1.0, (8,), float32)",
         ),
+        EnvInfo(
+            name="mario",
+            obs_kind="image",
+            episode_length=150,
+            num_eval_goals=11,
+            description="NES Super Mario Bros World 1-1, 64x64 frames, 7 buttons sets as argmax",
+            extra="mario",
+            entry_point="peg.envs.mario:MarioEnv",
+            action_space="Box(-1.0, 1.0, (7,), float32)",
+        ),
     )
 }
 
