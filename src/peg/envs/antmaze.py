@@ -142,18 +142,11 @@ class AntMazeEnv(GoalEnv):
         self.data.qvel[:] = 0.1 * self.np_random.standard_normal(self.model.nv)
         mujoco.mj_forward(self.model, self.data)
         self._steps = 0
-        goal = self.goal_from_options(options)
-        if goal is None:
-            goals = eval_goals()
-            goal = goals[self.np_random.integers(len(goals))]
-        return self.set_goal(goal)
+        return self.set_goal(self.reset_goal(options))
 
     def set_goal(self, goal: np.ndarray) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         """Replace the goal (clipped to the goal bounds) without moving the ant."""
-        goal = np.asarray(goal, dtype=np.float32)
-        if goal.shape != (29,) or not np.isfinite(goal).all():
-            raise ValueError(f"goal must be a finite vector of shape (29,), got {goal!r}")
-        self._goal = np.clip(goal, self.goal_low, self.goal_high).astype(np.float32)
+        self._goal = self.checked_goal(goal)
         state = self.state
         return self._observation(state), self._info(state)
 

@@ -50,3 +50,19 @@ class GoalEnv(gym.Env):
         if options and options.get("goal") is not None:
             return np.asarray(options["goal"], dtype=np.float32)
         return None
+
+    def reset_goal(self, options: dict[str, Any] | None) -> np.ndarray:
+        """The goal of a new episode: ``options["goal"]`` or a random evaluation goal."""
+        goal = self.goal_from_options(options)
+        if goal is None:
+            goals = self.eval_goals()
+            goal = goals[self.np_random.integers(len(goals))]
+        return goal
+
+    def checked_goal(self, goal: np.ndarray) -> np.ndarray:
+        """A goal-space vector validated for shape and finiteness, clipped to the goal bounds."""
+        goal = np.asarray(goal, dtype=np.float32)
+        shape = np.shape(self.goal_low)
+        if goal.shape != shape or not np.isfinite(goal).all():
+            raise ValueError(f"goal must be a finite vector of shape {shape}, got {goal!r}")
+        return np.clip(goal, self.goal_low, self.goal_high).astype(np.float32)

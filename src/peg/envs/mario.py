@@ -233,17 +233,11 @@ class MarioEnv(GoalEnv):
         self._state = state_vector(info)
         self._frame = resize_frame(self._screen)
         self._steps = 0
-        goal = self.goal_from_options(options)
-        if goal is None:
-            goal = self._goal_states[self.np_random.integers(len(self._goal_states))]
-        return self.set_goal(goal)
+        return self.set_goal(self.reset_goal(options))
 
     def set_goal(self, goal: np.ndarray) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         """Set the goal vector (clipped to the bounds) and its frame, without stepping."""
-        goal = np.asarray(goal, dtype=np.float32)
-        if goal.shape != (STATE_DIM,) or not np.isfinite(goal).all():
-            raise ValueError(f"goal must be a finite vector of shape ({STATE_DIM},), got {goal!r}")
-        self._goal = np.clip(goal, self.goal_low, self.goal_high).astype(np.float32)
+        self._goal = self.checked_goal(goal)
         self._goal_obs = self.goal_observation(self._goal)
         return self._observation(), self._info()
 

@@ -341,17 +341,11 @@ class PointMazeEnv(GoalEnv):
         half = 0.5 - WALL_MARGIN
         self._pos = np.asarray(START_CELL, np.float64) + self.np_random.uniform(-half, half, 2)
         self._steps = 0
-        goal = self.goal_from_options(options)
-        if goal is None:
-            goal = EVAL_GOALS[self.np_random.integers(len(EVAL_GOALS))]
-        return self.set_goal(goal)
+        return self.set_goal(self.reset_goal(options))
 
     def set_goal(self, goal: np.ndarray) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         """Replace the current episode's goal (clipped to the domain) without moving the agent."""
-        goal = np.asarray(goal, dtype=np.float32)
-        if goal.shape != (2,) or not np.isfinite(goal).all():
-            raise ValueError(f"goal must be a finite vector of shape (2,), got {goal!r}")
-        self._goal = np.clip(goal, self.goal_low, self.goal_high).astype(np.float32)
+        self._goal = self.checked_goal(goal)
         self._goal_obs = self.goal_observation(self._goal)
         state = self.state
         return self._observation(state), self._info(state)

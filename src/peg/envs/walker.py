@@ -114,18 +114,11 @@ class WalkerEnv(GoalEnv):
         with self.physics.reset_context():
             randomizers.randomize_limited_and_rotational_joints(self.physics, random)
         self._steps = 0
-        goal = self.goal_from_options(options)
-        if goal is None:
-            goals = eval_goals()
-            goal = goals[self.np_random.integers(len(goals))]
-        return self.set_goal(goal)
+        return self.set_goal(self.reset_goal(options))
 
     def set_goal(self, goal: np.ndarray) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         """Replace the goal (clipped to the goal bounds) without moving the walker."""
-        goal = np.asarray(goal, dtype=np.float32)
-        if goal.shape != (9,) or not np.isfinite(goal).all():
-            raise ValueError(f"goal must be a finite vector of shape (9,), got {goal!r}")
-        self._goal = np.clip(goal, self.goal_low, self.goal_high).astype(np.float32)
+        self._goal = self.checked_goal(goal)
         state = self.state
         return self._observation(state), self._info(state)
 
