@@ -150,19 +150,9 @@ class AntMazeEnv(GoalEnv):
         state = self.state
         return self._observation(state), self._info(state)
 
-    def step(
-        self, action: np.ndarray
-    ) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
-        action = np.asarray(action, dtype=np.float64)
-        if action.shape != (8,):
-            raise ValueError(f"action must have shape (8,), got {action.shape}")
+    def _advance(self, action: np.ndarray) -> None:
         self.data.ctrl[:] = np.clip(action, -1.0, 1.0)
         mujoco.mj_step(self.model, self.data, nstep=FRAME_SKIP)
-        self._steps += 1
-        state = self.state
-        info = self._info(state)
-        reward = 1.0 if info["success"] else 0.0
-        return self._observation(state), reward, False, self._steps >= self.episode_length, info
 
     def render(self) -> np.ndarray | None:
         """A ``render_size`` square RGB top-down frame (``render_mode="rgb_array"``)."""

@@ -51,6 +51,28 @@ class GoalEnv(gym.Env):
             return np.asarray(options["goal"], dtype=np.float32)
         return None
 
+    def step(
+        self, action: np.ndarray
+    ) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
+        """Check the action's shape, advance the simulator (`_advance`) and count the step;
+        reward 1 on success, never terminated, truncated after `episode_length` steps.
+
+        Subclasses using it keep `_steps`, `state`, `_info(state)` and `_observation(state)`."""
+        action = np.asarray(action, dtype=np.float64)
+        shape = self.action_space.shape
+        if action.shape != shape:
+            raise ValueError(f"action must have shape {shape}, got {action.shape}")
+        self._advance(action)
+        self._steps += 1
+        state = self.state
+        info = self._info(state)
+        reward = 1.0 if info["success"] else 0.0
+        return self._observation(state), reward, False, self._steps >= self.episode_length, info
+
+    def _advance(self, action: np.ndarray) -> None:
+        """Move the simulator by one agent step (float64 action of the action space's shape)."""
+        raise NotImplementedError
+
     def reset_goal(self, options: dict[str, Any] | None) -> np.ndarray:
         """The goal of a new episode: ``options["goal"]`` or a random evaluation goal."""
         goal = self.goal_from_options(options)

@@ -350,19 +350,9 @@ class PointMazeEnv(GoalEnv):
         state = self.state
         return self._observation(state), self._info(state)
 
-    def step(
-        self, action: np.ndarray
-    ) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
-        """Move by ``action`` (clipped to [-0.95, 0.95]); truncates at step 50."""
-        action = np.asarray(action, dtype=np.float64)
-        if action.shape != (2,):
-            raise ValueError(f"action must have shape (2,), got {action.shape}")
+    def _advance(self, action: np.ndarray) -> None:
+        """Move by ``action`` (clipped to [-0.95, 0.95]), stopping at walls."""
         self._pos = self.core.step(self._pos[None], action[None])[0]
-        self._steps += 1
-        state = self.state
-        info = self._info(state)
-        reward = 1.0 if info["success"] else 0.0
-        return self._observation(state), reward, False, self._steps >= self.episode_length, info
 
     def render(self) -> np.ndarray | None:
         """A 256x256 image of the maze, the agent and the goal (``render_mode="rgb_array"``)."""

@@ -122,19 +122,9 @@ class WalkerEnv(GoalEnv):
         state = self.state
         return self._observation(state), self._info(state)
 
-    def step(
-        self, action: np.ndarray
-    ) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
-        action = np.asarray(action, dtype=np.float64)
-        if action.shape != (6,):
-            raise ValueError(f"action must have shape (6,), got {action.shape}")
+    def _advance(self, action: np.ndarray) -> None:
         self.physics.set_control(np.clip(action, -1.0, 1.0))
         self.physics.step(self._substeps)
-        self._steps += 1
-        state = self.state
-        info = self._info(state)
-        reward = 1.0 if info["success"] else 0.0
-        return self._observation(state), reward, False, self._steps >= self.episode_length, info
 
     def render(self) -> np.ndarray | None:
         """A ``render_size`` square RGB frame from the side camera (``render_mode="rgb_array"``)."""
