@@ -1,4 +1,4 @@
-"""The `peg` command line: train, eval, envs, bench, figures."""
+"""The `peg` command line: train, eval, envs, bench, figures, sweep, report."""
 
 from __future__ import annotations
 
@@ -20,6 +20,8 @@ commands:
   envs    list the environments
   bench   benchmarks: peg bench update [--json] [--repeats N] [train options]
   figures draw a run's figures into DIR/figures: peg figures --logdir DIR
+  sweep   run a sweep file's trials on Ray Tune: peg sweep SPEC.yaml; rerun to resume
+  report  an HTML report of run or sweep directories: peg report DIR... [--out DIR]
 
 `peg COMMAND --help` lists a command's options."""
 
@@ -182,12 +184,83 @@ def cmd_figures(args: Sequence[str]) -> int:
     return 0
 
 
+def cmd_sweep(args: Sequence[str]) -> int:
+    parser = ArgumentParser(
+        prog="peg sweep",
+        description="Run the trials of a sweep file on Ray Tune, each a run directory under "
+        "the sweep directory. Rerunning skips finished trials and resumes the others. Exit "
+        "code 1 when a trial failed (the others still run).",
+    )
+    parser.add_argument("spec", type=Path, help="sweep file (YAML; see sweeps/)")
+    parser.add_argument(
+        "--address",
+        default=None,
+        help="an existing Ray cluster (ray://... or "
+        "host:port); default: a local Ray with --num-cpus",
+    )
+    parser.add_argument(
+        "--num-cpus", type=int, default=None, help="CPUs of the local Ray (default: all)"
+    )
+    parser.add_argument(
+        "--cpus-per-trial", type=float, default=None, help="override the sweep file's resources.cpu"
+    )
+    parser.add_argument(
+        "--gpus-per-trial", type=float, default=None, help="override the sweep file's resources.gpu"
+    )
+    parser.add_argument("--dir", type=Path, default=None, help="override the sweep directory")
+    ns = parser.parse_args(list(args))
+    from peg.sweep import run_sweep, summary
+    from peg.sweep_spec import load_spec
+
+    spec = load_spec(ns.spec)
+    for key, value in (("cpu", ns.cpus_per_trial), ("gpu", ns.gpus_per_trial)):
+        if value is not None:
+            if value < 0 or (key == "cpu" and value == 0):
+                bound = "> 0" if key == "cpu" else ">= 0"
+                raise PegError(f"--{key}s-per-trial must be {bound}, got {value}")
+            spec.resources[key] = value
+    if ns.dir is not None:
+        spec.dir = ns.dir
+    rows = run_sweep(spec, address=ns.address, num_cpus=ns.num_cpus)
+    print(summary(rows))
+    print(f"sweep directory: {spec.dir} (peg report {spec.dir}; tensorboard --logdir {spec.dir})")
+    return 1 if any(r["status"] == "failed" for r in rows) else 0
+
+
+def cmd_report(args: Sequence[str]) -> int:
+    parser = ArgumentParser(
+        prog="peg report",
+        description="A self-contained report.html with PNG figures of run and sweep "
+        "directories: success curves over seeds, final-success table with the published "
+        "numbers, per-run figures, a sweep's trials. Works while runs are going.",
+    )
+    parser.add_argument("dirs", nargs="+", type=Path, help="run or sweep directories")
+    parser.add_argument(
+        "--out", type=Path, default=None, help="output directory (default: DIR/report for one DIR)"
+    )
+    parser.add_argument(
+        "--figures",
+        action="store_true",
+        help="draw the missing per-run figures first (as peg figures does)",
+    )
+    ns = parser.parse_args(list(args))
+    if ns.out is None and len(ns.dirs) > 1:
+        raise PegError("several directories need --out DIR")
+    from peg.report.build import make_report
+
+    out = ns.out or ns.dirs[0] / "report"
+    print(make_report(ns.dirs, out, draw_figures=ns.figures))
+    return 0
+
+
 COMMANDS = {
     "train": cmd_train,
     "eval": cmd_eval,
     "envs": cmd_envs,
     "bench": cmd_bench,
     "figures": cmd_figures,
+    "sweep": cmd_sweep,
+    "report": cmd_report,
 }
 
 

@@ -1,0 +1,287 @@
+"""`peg sweep`: the trials of a sweep file on Ray Tune, each an ordinary, resumable run directory.
+
+Every trial is `peg train` in a subprocess (the one training loop, in its own main thread so its
+signal handling and checkpoints work as in a plain run), writing ``SWEEP_DIR/trials/NAME/``.
+Rerunning a sweep skips the trials that reached their steps and resumes the others. A trial that
+fails is recorded with its error; the others go on.
+
+Sweep directory::
+
+    sweep.yaml      the sweep file as last run
+    sweep.json      every trial: its swept fields, seed, status, error, final success
+    trials/NAME/    the run directories (config.yaml, metrics.jsonl, tensorboard/, ...)
+    logs/NAME.log   each trial's `peg train` output
+    ray/            Ray Tune's own experiment state
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import json
+import math
+import os
+import shutil
+import signal
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+from peg.errors import ConfigError, MissingExtraError, PegError
+from peg.run.logger import read_metrics
+from peg.sweep_spec import SweepSpec, Trial
+
+STATE_FILE = "sweep.json"
+TRIALS_DIR = "trials"
+LOGS_DIR = "logs"
+
+
+def final_eval(logdir: Path) -> dict[str, Any] | None:
+    """The last evaluation of a run directory (`step`, `success_mean`), or None before the first.
+    Reads metrics.jsonl only, so it works on live runs."""
+    events = [e for e in read_metrics(Path(logdir) / "metrics.jsonl") if "eval/success_mean" in e]
+    if not events:
+        return None
+    last = events[-1]
+    return {"step": int(last["step"]), "success_mean": float(last["eval/success_mean"])}
+
+
+def is_finished(logdir: Path, steps: int) -> bool:
+    """Whether a run was evaluated at (or after) its last env step."""
+    last = final_eval(logdir)
+    return last is not None and last["step"] >= steps
+
+
+# ----------------------------------------------------------------------------- the trial
+def _die_with_parent() -> None:
+    """In the child: get SIGTERM when the Ray worker thread that started us dies, so a
+    stopped sweep checkpoints its trials (peg train stops cleanly on SIGTERM)."""
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+
+
+def _error_line(log: Path) -> str:
+    """The `peg: error: ...` line of a trial's log, else its last non-empty line."""
+    try:
+        lines = [ln.strip() for ln in log.read_text(errors="replace").splitlines() if ln.strip()]
+    except OSError:
+        return "no log"
+    for line in reversed(lines):
+        if line.startswith("peg: error:"):
+            return line.removeprefix("peg: error:").strip()
+    return lines[-1] if lines else "no output"
+
+
+class TrialError(RuntimeError):
+    """A trial's `peg train` failed or stopped early."""
+
+
+def run_trial(config: dict[str, Any]) -> dict[str, Any]:
+    """Ray Tune trainable: run one trial's `peg train` to completion (resuming its run dir)."""
+    trial = config["trial"]
+    logdir, log = Path(trial["logdir"]), Path(trial["log"])
+    log.parent.mkdir(parents=True, exist_ok=True)
+    threads = max(1, int(trial["cpus"]))
+    env = {**os.environ, "OMP_NUM_THREADS": str(threads), "PYTHONWARNINGS": "ignore"}
+    cmd = [sys.executable, "-m", "peg.cli", "train", *trial["args"]]
+    with open(log, "a") as out:
+        out.write(f"$ peg train {' '.join(trial['args'])}\n")
+        out.flush()
+        rc = subprocess.run(
+            cmd, stdout=out, stderr=subprocess.STDOUT, env=env, preexec_fn=_die_with_parent
+        ).returncode
+    if rc != 0:
+        raise TrialError(f"peg train exited with code {rc}: {_error_line(log)}")
+    last = final_eval(logdir)
+    if last is None or last["step"] < trial["steps"]:
+        reached = 0 if last is None else last["step"]
+        raise TrialError(
+            f"stopped at {reached} of {trial['steps']} env steps; rerun the sweep to resume"
+        )
+    return {"success_mean": last["success_mean"], "env_steps": last["step"]}
+
+
+# ----------------------------------------------------------------------------- the sweep
+def _error_message(error: BaseException) -> str:
+    """The trial's own error line out of Ray's wrapped exception."""
+    cause = getattr(error, "cause", None) or error
+    text = str(cause).strip().splitlines()
+    return text[-1] if text else type(cause).__name__
+
+
+def _write_json(path: Path, data: Any) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(data, indent=1) + "\n")
+    os.replace(tmp, path)
+
+
+def _row(spec: SweepSpec, trial: Trial) -> dict[str, Any]:
+    """A trial's entry in sweep.json before it runs; its config is checked here."""
+    from peg.cli import parse_train_config
+
+    logdir = spec.dir / TRIALS_DIR / trial.name
+    row: dict[str, Any] = {
+        "name": trial.name,
+        "logdir": str(Path(TRIALS_DIR) / trial.name),
+        "cell": trial.cell,
+        "seed": trial.seed,
+        "command": "peg train " + " ".join(trial.train_args(logdir)),
+        "status": "pending",
+        "error": None,
+    }
+    try:
+        row["steps"] = parse_train_config(trial.train_args(logdir)).steps
+    except PegError as e:
+        row.update(status="failed", error=f"invalid config: {e}")
+    return row
+
+
+def _ray_trial_name(trial: Any) -> str:
+    return trial.config["trial"]["name"]
+
+
+def _ray_results(
+    spec: SweepSpec, rows: list[dict[str, Any]], address: str | None, num_cpus: int | None
+) -> dict[str, dict[str, Any]]:
+    """Run the given trials on Ray Tune; {name: {"result": ...} or {"error": ...}}."""
+    # Ray's own TensorBoard and CSV loggers would write a second copy of the metrics into ray/
+    # (and double the runs TensorBoard shows); the run directories hold them. Only its small
+    # result.json per trial is kept.
+    os.environ.setdefault("TUNE_DISABLE_AUTO_CALLBACK_LOGGERS", "1")
+    try:
+        import ray
+        from ray import tune
+        from ray.tune.logger import JsonLoggerCallback
+    except ImportError as e:
+        raise MissingExtraError(
+            "peg sweep needs Ray Tune (extra 'sweep'): pip install -e '.[sweep]'"
+        ) from e
+    started = not ray.is_initialized()
+    if started:
+        kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False}
+        if address:
+            kwargs["address"] = address
+        else:
+            kwargs["num_cpus"] = num_cpus or os.cpu_count() or 1
+        try:
+            ray.init(**kwargs)
+        except (ConnectionError, RuntimeError, ValueError) as e:
+            raise PegError(f"cannot start or reach Ray at {address or 'local'} ({e})") from e
+    root = spec.dir.resolve()
+    trials = [
+        {
+            "name": row["name"],
+            "args": row["args"],
+            "logdir": str(root / row["logdir"]),
+            "log": str(root / LOGS_DIR / f"{row['name']}.log"),
+            "steps": row["steps"],
+            "cpus": spec.resources["cpu"],
+        }
+        for row in rows
+    ]
+    resources = {"cpu": spec.resources["cpu"], "gpu": spec.resources["gpu"]}
+    tuner = tune.Tuner(
+        tune.with_resources(run_trial, resources),
+        param_space={"trial": tune.grid_search(trials)},
+        tune_config=tune.TuneConfig(
+            trial_name_creator=_ray_trial_name, trial_dirname_creator=_ray_trial_name
+        ),
+        run_config=tune.RunConfig(
+            name="tune",
+            storage_path=str(root / "ray"),
+            verbose=0,
+            callbacks=[JsonLoggerCallback()],
+            failure_config=tune.FailureConfig(max_failures=0, fail_fast=False),
+        ),
+    )
+    out: dict[str, dict[str, Any]] = {}
+    try:
+        for result in tuner.fit():
+            name = result.config["trial"]["name"]
+            if result.error is not None:
+                out[name] = {"error": _error_message(result.error)}
+            else:
+                out[name] = {"result": result.metrics}
+    finally:
+        if started:
+            ray.shutdown()
+    return out
+
+
+def run_sweep(
+    spec: SweepSpec,
+    address: str | None = None,
+    num_cpus: int | None = None,
+) -> list[dict[str, Any]]:
+    """Run every trial of `spec` that has not finished; returns the rows of sweep.json."""
+    if num_cpus is not None and num_cpus <= 0:
+        raise ConfigError(f"--num-cpus must be a positive integer, got {num_cpus}")
+    trials = spec.trials()
+    rows = [_row(spec, t) for t in trials]
+    for trial, row in zip(trials, rows, strict=True):
+        row["args"] = trial.train_args(spec.dir.resolve() / row["logdir"])
+    spec.dir.mkdir(parents=True, exist_ok=True)
+    if spec.path.resolve() != (spec.dir / "sweep.yaml").resolve():
+        shutil.copyfile(spec.path, spec.dir / "sweep.yaml")
+    todo = []
+    for row in rows:
+        if row["status"] == "failed":
+            continue
+        if is_finished(spec.dir / row["logdir"], row["steps"]):
+            row["status"] = "skipped"
+        else:
+            todo.append(row)
+    state = spec.dir / STATE_FILE
+    _write_json(state, {"spec": str(spec.path), "trials": _public(rows)})
+    if todo:
+        results = _ray_results(spec, todo, address, num_cpus)
+        for row in todo:
+            got = results.get(row["name"], {"error": "not run (the sweep was stopped)"})
+            if "error" in got:
+                row.update(status="failed", error=got["error"])
+            else:
+                row["status"] = "finished"
+    for row in rows:
+        last = final_eval(spec.dir / row["logdir"])
+        row["success_mean"] = None if last is None else last["success_mean"]
+        row["env_steps"] = None if last is None else last["step"]
+    _write_json(state, {"spec": str(spec.path), "trials": _public(rows)})
+    return _public(rows)
+
+
+def _public(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    return [{k: v for k, v in row.items() if k != "args"} for row in rows]
+
+
+def read_sweep(sweep_dir: Path) -> list[dict[str, Any]] | None:
+    """The trials of a sweep directory's sweep.json, or None if it is not a sweep directory."""
+    path = Path(sweep_dir) / STATE_FILE
+    if not path.is_file():
+        return None
+    try:
+        return json.loads(path.read_text())["trials"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def summary(rows: list[dict[str, Any]]) -> str:
+    """A few lines: counts per status, then every failure with its error."""
+    counts: dict[str, int] = {}
+    for row in rows:
+        counts[row["status"]] = counts.get(row["status"], 0) + 1
+    lines = [
+        f"{len(rows)} trials: " + ", ".join(f"{n} {status}" for status, n in sorted(counts.items()))
+    ]
+    ranked = sorted(
+        (r for r in rows if r.get("success_mean") is not None),
+        key=lambda r: -r["success_mean"],
+    )
+    for row in ranked[:5]:
+        value = row["success_mean"]
+        shown = "nan" if isinstance(value, float) and math.isnan(value) else f"{value:.3f}"
+        lines.append(f"  {shown}  {row['name']} ({row['env_steps']} env steps)")
+    for row in rows:
+        if row["status"] == "failed":
+            lines.append(f"FAILED {row['name']}: {row['error']}")
+    return "\n".join(lines)
