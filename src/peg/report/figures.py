@@ -94,7 +94,8 @@ def _save(fig, out: Path, dpi: int = 100) -> Path:
     return out
 
 
-def _episode_files(replay_dir: Path) -> list[tuple[int, Path]]:
+def episode_files(replay_dir: Path) -> list[tuple[int, Path]]:
+    """(index, path) of every episode file of a replay directory, in index order."""
     replay_dir = Path(replay_dir)
     if not replay_dir.is_dir():
         return []
@@ -102,7 +103,8 @@ def _episode_files(replay_dir: Path) -> list[tuple[int, Path]]:
     return sorted((int(m[1]), p) for m, p in found if m)
 
 
-def _read_episode(path: Path) -> dict[str, np.ndarray] | None:
+def read_episode_file(path: Path) -> dict[str, np.ndarray] | None:
+    """One episode file's arrays, None if it cannot be read (half-written, damaged)."""
     try:
         with np.load(path, allow_pickle=False) as f:
             return {k: f[k] for k in f.files}
@@ -114,8 +116,8 @@ def read_episodes(replay_dir: Path, last: int = 1) -> list[dict[str, np.ndarray]
     """The newest `last` readable episode files of a replay directory, oldest first, read without
     touching the directory (no clean-up of temp files, no renaming of damaged ones)."""
     episodes = []
-    for _, path in reversed(_episode_files(replay_dir)):
-        ep = _read_episode(path)
+    for _, path in reversed(episode_files(replay_dir)):
+        ep = read_episode_file(path)
         if ep is not None:
             episodes.append(ep)
         if len(episodes) == last:
@@ -128,9 +130,9 @@ def read_episode(replay_dir: Path, which: int = -1) -> dict[str, np.ndarray] | N
     if which < 0:
         eps = read_episodes(replay_dir, last=-which)
         return eps[0] if len(eps) == -which else None
-    for index, path in _episode_files(replay_dir):
+    for index, path in episode_files(replay_dir):
         if index == which:
-            return _read_episode(path)
+            return read_episode_file(path)
     return None
 
 

@@ -12,19 +12,27 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from peg.envs.pointmaze import HIGH, LOW, PointMazeCore
-from peg.replay import Replay
+from peg.report.figures import episode_files, read_episode_file
 
 
 def goals_and_reached(logdir: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per training episode on disk: its goal, its final position and its episode index."""
-    replay = Replay(10**12, Path(logdir) / "replay")
-    replay.load()
-    goals, reached = [], []
-    for ep in replay.episodes():
-        goals.append(ep["goal"][:2])
+    """Per training episode on disk: its goal, its final position and its episode index.
+
+    Reads the episode files only (never cleans up or renames), so it is safe on a live run;
+    files that cannot be read (one being written) are left out."""
+    goals, reached, index = [], [], []
+    for i, path in episode_files(Path(logdir) / "replay"):
+        ep = read_episode_file(path)
+        if ep is None or "state" not in ep or "goal" not in ep:
+            continue
+        goals.append(np.asarray(ep["goal"]).reshape(-1)[:2])
         reached.append(ep["state"][-1, :2])
-    index = np.arange(replay.total_episodes - len(goals), replay.total_episodes)
-    return np.asarray(goals), np.asarray(reached), index
+        index.append(i)
+    return (
+        np.asarray(goals).reshape(-1, 2),
+        np.asarray(reached).reshape(-1, 2),
+        np.asarray(index, dtype=int),
+    )
 
 
 def plot_goal_maps(runs: dict[str, Path], out: Path, windows: int = 4) -> Path:
