@@ -341,6 +341,40 @@ ENV_PRESETS["antmaze"] = {
     "eval_episodes": 10,
 }
 
+# 3-Block Stack (PEG_FACTS sections 1-3, 6): MPPI gamma 10 with 2000 samples x 5 iterations and
+# horizon 50 from a Gaussian at the current observation with std 0.5 (normalised units), the
+# fitness on the last 10 lambda-returns, a recent window of 2000 episodes, replay 1e7 steps,
+# evaluation every 133 episodes with 10 episodes per goal.
+ENV_PRESETS["stack3"] = {
+    "behavior.actor_entropy": 1e-5,
+    "behavior.td_negative_factor": 0.1,
+    "behavior.discount": 0.99,
+    "go_explore.goal_steps": 75,
+    "go_explore.subgoal_threshold": 1.0,
+    "planner.kind": "mppi",
+    "planner.mppi_gamma": 10.0,
+    "planner.samples": 2000,
+    "planner.iterations": 5,
+    "planner.horizon": 50,
+    "planner.init_mean": None,
+    "planner.init_std": 0.5,
+    "planner.last_returns": 10,
+    "recent_window": 2000,
+    "replay_capacity": 10_000_000,
+    "eval_every": 133,
+    "eval_episodes": 10,
+}
+# Pixel 3-Block Stack: the same values, the LEXA conv depth and the pixel-PEG fork's replay search
+# (as pointmaze-pixel; used with --picker replay-search). Replay capacity 1e6 steps (12.3 GB of
+# 64x64x3 frames; 1e7 would need 123 GB).
+ENV_PRESETS["stack3-pixel"] = {
+    **ENV_PRESETS["stack3"],
+    "model.cnn_depth": 32,
+    "replay_search.candidates": 10_000,
+    "replay_search.top_k": 100,
+    "replay_capacity": 1_000_000,
+}
+
 # Budget-preset fields that size the conv networks. They apply to image environments only: a
 # state environment keeps their defaults, so pixel sizes in a preset never change a state run's
 # config (nor its resume check).

@@ -27,6 +27,11 @@ class GoalEnv(gym.Env):
         """The fixed evaluation goals, shape (num_goals, goal_dim), in the paper's order."""
         raise NotImplementedError
 
+    def goal_groups(self) -> dict[str, range]:
+        """Named subsets of the evaluation goals (indices) whose mean success is also reported,
+        e.g. ``{"towers3": range(9, 15)}``; none by default."""
+        return {}
+
     def success(self, state: np.ndarray, goal: np.ndarray) -> bool:
         """Whether the underlying ``state`` achieves the goal-space vector ``goal``."""
         raise NotImplementedError

@@ -37,6 +37,7 @@ class EnvInfo:
 
 
 _POINTMAZE_ACTIONS = "Box(-0.95, 0.95, (2,), float32)"
+_STACK3_ACTIONS = "Box(-1.0, 1.0, (4,), float32)"
 
 ENV_SPECS: dict[str, EnvInfo] = {
     info.name: info
@@ -82,6 +83,28 @@ ENV_SPECS: dict[str, EnvInfo] = {
             extra="mujoco",
             entry_point="peg.envs.antmaze:AntMazeEnv",
             action_space="Box(-1.0, 1.0, (8,), float32)",
+        ),
+        EnvInfo(
+            name="stack3",
+            obs_kind="state",
+            episode_length=150,
+            num_eval_goals=15,
+            description="3-Block Stack: gripper and three cubes, 14-d normalised state",
+            extra="mujoco",
+            entry_point="peg.envs.stack3:Stack3Env",
+            action_space=_STACK3_ACTIONS,
+            kwargs={"pixel": False},
+        ),
+        EnvInfo(
+            name="stack3-pixel",
+            obs_kind="image",
+            episode_length=150,
+            num_eval_goals=15,
+            description="3-Block Stack, 64x64 front-camera images, success on the state",
+            extra="mujoco",
+            entry_point="peg.envs.stack3:Stack3Env",
+            action_space=_STACK3_ACTIONS,
+            kwargs={"pixel": True},
         ),
         EnvInfo(
             name="mario",

@@ -40,7 +40,8 @@ def goal_episodes(
 def evaluate(
     envs: Sequence[GoalEnv], agent: Agent, episodes: int, rng: np.random.Generator
 ) -> dict[str, object]:
-    """Success per goal (mean over `episodes`, each the max over its steps) and their mean."""
+    """Success per goal (mean over `episodes`, each the max over its steps), their mean and the
+    mean over each of the environment's goal groups."""
     goals = envs[0].eval_goals()
     jobs = np.repeat(np.arange(len(goals)), episodes)
     success = np.zeros(len(goals))
@@ -49,6 +50,9 @@ def evaluate(
     return {
         "success_mean": float(success.mean()),
         "success_per_goal": [float(s) for s in success],
+        "success_groups": {
+            name: float(success[list(idx)].mean()) for name, idx in envs[0].goal_groups().items()
+        },
         "goals": goals.tolist(),
     }
 

@@ -258,6 +258,8 @@ class Trainer:
         metrics: dict[str, Any] = {"eval/success_mean": result["success_mean"]}
         for g, s in enumerate(result["success_per_goal"]):
             metrics[f"eval/success/goal_{g}"] = s
+        for name, s in result["success_groups"].items():
+            metrics[f"eval/success_{name}"] = s
         metrics["time/elapsed"] = self.wall_time()
         self.logger.log(self.env_steps, metrics)
         return result
