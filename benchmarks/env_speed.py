@@ -79,11 +79,13 @@ def main() -> None:
         kind = "pixel (64x64 render)" if name.endswith("pixel") else "state"
         rows.append((f"`make_env({name!r})`, single", kind, steps_per_second(env_stepper(name), 1)))
     if mujoco_available():
-        for name in ("walker", "antmaze"):
+        for name in ("walker", "antmaze", "stack3"):
             for render in (False, True):
                 kind = "state + 64x64 frame" if render else "state"
                 rate = steps_per_second(env_stepper(name, render), 1, min_time=3.0)
                 rows.append((f"`make_env({name!r})`, single", kind, rate))
+        rate = steps_per_second(env_stepper("stack3-pixel"), 1, min_time=3.0)
+        rows.append(("`make_env('stack3-pixel')`, single", "pixel (64x64 render)", rate))
     print("| simulator | observation | env steps/s |")
     print("|---|---|---:|")
     for sim, kind, rate in rows:
