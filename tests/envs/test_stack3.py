@@ -12,6 +12,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 from peg.config import base_config
+from peg.envs import stack3_goals
 from peg.envs.registry import env_info, make_env
 from peg.envs.stack3 import (
     ACTION_SCALE,
@@ -72,6 +73,15 @@ def test_goals_and_bounds(env: Stack3Env) -> None:
     # Every goal distinct: no two share all judged positions.
     assert len({tuple(np.round(r, 2)) for r in raw}) == 15
     assert env.action_space.shape == (4,) and env.episode_length == 150
+
+
+def test_goals_are_rebuilt_identically(env: Stack3Env) -> None:
+    """The goals are simulated on first use, not stored: a rebuild gives the same numbers."""
+    first = env.eval_goals()
+    stack3_goals._goals.cache_clear()
+    np.testing.assert_array_equal(stack3_goals.eval_goals(), first)
+    first[0] = 0  # a copy: the cache is not changed
+    assert (env.eval_goals()[0] != 0).any()
 
 
 def test_normalisation_round_trip() -> None:

@@ -226,6 +226,10 @@ class Stack3Sim:
         """The largest linear or angular speed of any cube (m/s or rad/s)."""
         return float(max(np.abs(self.data.qvel[a : a + 6]).max() for a in self._block_qvel))
 
+    def physics_steps(self, n: int) -> None:
+        """Advance ``n`` physics steps (2 ms each) with the current actuator targets."""
+        mujoco.mj_step(self.model, self.data, nstep=n)
+
     def apply(self, action: np.ndarray) -> None:
         """One agent step: gripper target from ``action`` (4,) in [-1, 1], 20 physics steps."""
         action = np.clip(action, -1.0, 1.0)
@@ -233,7 +237,7 @@ class Stack3Sim:
         target = np.clip(grip + ACTION_SCALE * action[:3], SLAB_LOW, SLAB_HIGH)
         self.data.ctrl[:3] = target - SLAB_CENTER
         self.data.ctrl[3:5] = (action[3] + 1.0) / 2.0 * FINGER_OPEN
-        mujoco.mj_step(self.model, self.data, nstep=FRAME_SKIP)
+        self.physics_steps(FRAME_SKIP)
 
 
 def start_state() -> np.ndarray:

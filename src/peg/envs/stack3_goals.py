@@ -24,7 +24,6 @@ from __future__ import annotations
 import functools
 from itertools import permutations
 
-import mujoco
 import numpy as np
 
 from peg.envs.stack3 import (
@@ -91,7 +90,7 @@ def settle(sim: Stack3Sim, raw: np.ndarray, closed: bool) -> np.ndarray:
     sim.set_raw_state(raw)
     if closed:
         sim.data.ctrl[3:5] = 0.0
-    mujoco.mj_step(sim.model, sim.data, nstep=SETTLE_STEPS)
+    sim.physics_steps(SETTLE_STEPS)
     settled = sim.raw_state()
     drift = np.abs(settled[5:] - raw[5:]).max()
     if sim.block_speed() > REST_SPEED or drift > REST_DRIFT:
