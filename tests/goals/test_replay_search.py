@@ -8,9 +8,14 @@ import torch
 
 import peg.goals.replay_search as replay_search
 from peg.config import validate
+from peg.envs.registry import make_env
 from peg.errors import ConfigError
+from peg.goals.base import Goal, PickContext
 from peg.goals.registry import make_picker
 from peg.goals.replay_search import ReplaySearchPicker
+from peg.replay import Replay
+from peg.run.driver import rollout
+from peg.run.schedules import EpisodePlan
 
 
 class IdentityEncoder:
@@ -109,3 +114,35 @@ def test_config_rejects_bad_values(debug_cfg, field, value, message):
     setattr(debug_cfg.replay_search, field, value)
     with pytest.raises(ConfigError, match=message):
         validate(debug_cfg)
+
+
+def test_pixel_goals_are_the_stored_frames_not_renders(debug_cfg, known_fitness, monkeypatch):
+    """On a pixel env the picked goal carries the frame stored in replay, scored without any
+    rendering, and the driver hands that frame to the env as the goal image."""
+    env = make_env("pointmaze-pixel")
+    replay = Replay(10**6)
+    for ep in rollout(
+        [env], None, [EpisodePlan(True, True)], lambda *_: np.zeros(2, np.float32), seeds=[0]
+    ):
+        replay.add(ep)
+    stored = next(replay.episodes())
+    # The fitness prefers the row whose frame has the largest pixel sum.
+    known_fitness(lambda e: e.reshape(len(e), -1).sum(1))
+
+    def no_render(goal):
+        raise AssertionError("replay search rendered a goal image")
+
+    _, info = env.reset(seed=0)
+    monkeypatch.setattr(env, "goal_observation", no_render)
+    picker = ReplaySearchPicker(debug_cfg, env)
+    ctx = PickContext(IdentityEncoder(), env, replay, None, info["state"], np.random.default_rng(0))
+    goal = picker.pick(ctx)
+    assert isinstance(goal, Goal)
+    best = int(np.argmax(stored["image"].reshape(len(stored["image"]), -1).sum(1)))
+    np.testing.assert_array_equal(goal.observation, stored["image"][best])
+    np.testing.assert_array_equal(goal.vector, stored["state"][best])
+
+    obs, _ = env.set_goal(goal.vector, goal.observation)
+    np.testing.assert_array_equal(obs["goal"], stored["image"][best])
+    with pytest.raises(ValueError, match="goal observation must have shape"):
+        env.set_goal(goal.vector, goal.observation[:32])

@@ -41,10 +41,28 @@ class GoalEnv(gym.Env):
         for pixel envs)."""
         raise NotImplementedError
 
-    def set_goal(self, goal: np.ndarray) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    def set_goal(
+        self, goal: np.ndarray, observation: np.ndarray | None = None
+    ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         """Replace the current episode's goal without moving the agent; returns (obs, info).
-        The driver uses it to pick a goal after seeing the first observation of an episode."""
+        The driver uses it to pick a goal after seeing the first observation of an episode.
+        ``observation``: the goal's stored frame (pixel envs), used as the goal image instead of
+        one made from the vector; state envs ignore it (their goal observation is the vector)."""
         raise NotImplementedError
+
+    def goal_view(self, goal: np.ndarray, observation: np.ndarray | None) -> np.ndarray:
+        """The goal observation of a pixel env: the given stored frame, checked against the goal
+        image space, or `goal_observation` of the vector."""
+        if observation is None:
+            return self.goal_observation(goal)
+        space = self.observation_space["goal"]
+        frame = np.asarray(observation)
+        if frame.shape != space.shape or frame.dtype != space.dtype:
+            raise ValueError(
+                f"goal observation must have shape {space.shape} and dtype {space.dtype}, "
+                f"got {frame.shape} {frame.dtype}"
+            )
+        return frame.copy()
 
     def state_to_goal(self, state: np.ndarray) -> np.ndarray:
         """Map an underlying state to the goal space (identity where G = S)."""

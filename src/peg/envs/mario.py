@@ -21,7 +21,9 @@ Choices, all fixed here:
 - **Goals.** The goal space is that state vector; the 11 evaluation goals are stored states
   (``peg/data/mario_goals.npz``, made by ``python -m peg.envs.mario_goals``). A goal vector maps to
   the stored 64x64 frame of the *nearest stored goal* (`goal_observation`): arbitrary states have no
-  frame of their own, so a picker's goal is snapped to one of the 11.
+  frame of their own, so a goal-space vector alone is snapped to one of the 11. Pickers that
+  choose replay steps (``replay`` for LEXA, ``replay-search`` for pixel PEG) pass the step's stored
+  frame with it (`set_goal`'s ``observation``), so their goals are real frames the agent saw.
 - **Success.** ``info["success"]`` is the original's rule: pixel MSE < 0.01 (values in [0, 1])
   between the observation and the goal frame. ``info["success_state"]`` (and `success`) is the
   state rule: same world and stage and ``|x - goal_x| < 16`` pixels (one tile).
@@ -235,10 +237,12 @@ class MarioEnv(GoalEnv):
         self._steps = 0
         return self.set_goal(self.reset_goal(options))
 
-    def set_goal(self, goal: np.ndarray) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    def set_goal(
+        self, goal: np.ndarray, observation: np.ndarray | None = None
+    ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         """Set the goal vector (clipped to the bounds) and its frame, without stepping."""
         self._goal = self.checked_goal(goal)
-        self._goal_obs = self.goal_observation(self._goal)
+        self._goal_obs = self.goal_view(self._goal, observation)
         return self._observation(), self._info()
 
     def step(

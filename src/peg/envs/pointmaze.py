@@ -343,10 +343,12 @@ class PointMazeEnv(GoalEnv):
         self._steps = 0
         return self.set_goal(self.reset_goal(options))
 
-    def set_goal(self, goal: np.ndarray) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    def set_goal(
+        self, goal: np.ndarray, observation: np.ndarray | None = None
+    ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         """Replace the current episode's goal (clipped to the domain) without moving the agent."""
         self._goal = self.checked_goal(goal)
-        self._goal_obs = self.goal_observation(self._goal)
+        self._goal_obs = self.goal_view(self._goal, observation)
         state = self.state
         return self._observation(state), self._info(state)
 

@@ -116,7 +116,9 @@ class WalkerEnv(GoalEnv):
         self._steps = 0
         return self.set_goal(self.reset_goal(options))
 
-    def set_goal(self, goal: np.ndarray) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    def set_goal(
+        self, goal: np.ndarray, observation: np.ndarray | None = None
+    ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         """Replace the goal (clipped to the goal bounds) without moving the walker."""
         self._goal = self.checked_goal(goal)
         state = self.state

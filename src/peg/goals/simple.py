@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from peg.goals.base import GoalPicker, PickContext
+from peg.goals.base import Goal, GoalPicker, PickContext
+from peg.goals.candidates import replay_candidates
 
 
 class RandomPicker(GoalPicker):
@@ -17,12 +18,13 @@ class RandomPicker(GoalPicker):
 
 
 class ReplayPicker(GoalPicker):
-    """The underlying state of a uniformly random replay step, as LEXA's training goals."""
+    """A uniformly random replay step, as LEXA's training goals (with its stored frame in pixel
+    environments)."""
 
     name = "replay"
 
-    def pick(self, ctx: PickContext) -> np.ndarray:
+    def pick(self, ctx: PickContext) -> np.ndarray | Goal:
         if ctx.replay.num_episodes == 0:
-            return self.clip(ctx.state)
-        sample = ctx.replay.sample(1, 1, rng=ctx.rng)
-        return self.clip(ctx.env.state_to_goal(sample["state"][0, 0]))
+            return self.clip(ctx.env.state_to_goal(ctx.state))
+        goals, frames = replay_candidates(ctx, 1)
+        return self.replay_step_goal(goals, frames, 0)

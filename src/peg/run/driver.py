@@ -10,11 +10,13 @@ import torch
 
 from peg.agent import Agent, PolicyState
 from peg.envs.base import GoalEnv
+from peg.goals.base import Goal, as_goal
 from peg.models.rssm import State
 from peg.run.schedules import EpisodePlan
 
 # (env index, latent of its first observation (batch 1), underlying start state) -> goal
-GoalChooser = Callable[[int, State, np.ndarray], np.ndarray]
+# (a goal-space vector, or a Goal with its stored frame)
+GoalChooser = Callable[[int, State, np.ndarray], np.ndarray | Goal]
 
 
 @dataclass
@@ -56,10 +58,10 @@ def rollout(
     goals, infos = [], []
     for i, env in enumerate(envs):
         lat = latent.map(lambda x, i=i: x[i : i + 1]) if agent is not None else None
-        goal = np.asarray(choose_goal(i, lat, first[i][1]["state"]), np.float32)
-        o, info = env.set_goal(goal)
+        goal = as_goal(choose_goal(i, lat, first[i][1]["state"]))
+        o, info = env.set_goal(goal.vector, goal.observation)
         obs[i] = o
-        goals.append(goal)
+        goals.append(np.asarray(goal.vector, np.float32))
         infos.append(info)
     steps: list[dict[str, list]] = [
         {

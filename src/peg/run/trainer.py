@@ -18,7 +18,7 @@ from peg.config import Config
 from peg.device import pick_device, resolve_precision
 from peg.envs.registry import make_env
 from peg.errors import ConfigError, NumericalFaultError, RunDirError, WriteError
-from peg.goals.base import GoalPicker, PickContext
+from peg.goals.base import Goal, GoalPicker, PickContext
 from peg.goals.registry import make_picker
 from peg.replay import Replay
 from peg.run.checkpoint import Checkpointer
@@ -223,7 +223,7 @@ class Trainer:
         plans = [self.schedule.plan(first + i) for i in range(n)]
         goals = self.envs[0].eval_goals()
 
-        def choose(i: int, latent, state: np.ndarray) -> np.ndarray:
+        def choose(i: int, latent, state: np.ndarray) -> np.ndarray | Goal:
             if random_actions:
                 return goals[self.rng.integers(len(goals))]
             ctx = PickContext(self.agent, self.envs[i], self.replay, latent, state, self.rng)
