@@ -152,6 +152,7 @@ def test_a_failing_trial_is_reported_and_the_others_finish(tmp_path_factory):
     assert _evals(sweep.dir / "trials" / "method=mega-seed=0")[-1] >= 300
     rows = {r["name"]: r for r in json.loads((sweep.dir / "sweep.json").read_text())["trials"]}
     assert rows["method=mega-seed=0"]["status"] == "finished"
+    assert "method=peg-seed=1" in rows  # trials of the earlier sweep file stay listed
     assert rows["method=peg-planner.init_mean=1,2,3-seed=0"]["status"] == "failed"
     assert "goal space" in rows["method=peg-planner.init_mean=1,2,3-seed=0"]["error"]
     log = sweep.dir / "logs" / "method=peg-planner.init_mean=1,2,3-seed=0.log"

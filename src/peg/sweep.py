@@ -233,7 +233,10 @@ def run_sweep(
         else:
             todo.append(row)
     state = spec.dir / STATE_FILE
-    _write_json(state, {"spec": str(spec.path), "trials": _public(rows)})
+    # Trials of earlier sweep files run into this directory stay listed (their runs are there).
+    names = {row["name"] for row in rows}
+    earlier = [row for row in read_sweep(spec.dir) or [] if row.get("name") not in names]
+    _write_json(state, {"spec": str(spec.path), "trials": _public(rows) + earlier})
     if todo:
         results = _ray_results(spec, todo, address, num_cpus)
         for row in todo:
@@ -246,7 +249,7 @@ def run_sweep(
         last = final_eval(spec.dir / row["logdir"])
         row["success_mean"] = None if last is None else last["success_mean"]
         row["env_steps"] = None if last is None else last["step"]
-    _write_json(state, {"spec": str(spec.path), "trials": _public(rows)})
+    _write_json(state, {"spec": str(spec.path), "trials": _public(rows) + earlier})
     return _public(rows)
 
 
