@@ -83,7 +83,7 @@ def over_seeds(
 
 
 def _time_unit(groups: dict[str, list[dict[str, list[float]]]]) -> tuple[str, float]:
-    """Hours, or minutes for short runs: (axis label, factor from hours)."""
+    """Hours, or minutes or seconds for short runs: (axis label, factor from hours)."""
     longest = max(
         (
             max(h for h in c["hours"] if np.isfinite(h))
@@ -93,7 +93,9 @@ def _time_unit(groups: dict[str, list[dict[str, list[float]]]]) -> tuple[str, fl
         ),
         default=0.0,
     )
-    return ("wall-clock hours", 1.0) if longest >= 1 else ("wall-clock minutes", 60.0)
+    if longest >= 1:
+        return "wall-clock hours", 1.0
+    return ("wall-clock minutes", 60.0) if longest >= 1 / 60 else ("wall-clock seconds", 3600.0)
 
 
 def _band(ax, groups: dict[str, list[dict[str, list[float]]]], x: str, y: str, scale: float):
