@@ -26,9 +26,9 @@ import numpy as np
 from gymnasium import spaces
 
 # First: it chooses the headless GL backend before anything imports mujoco.
-from peg.envs.mujoco_render import OffscreenRenderer  # isort: skip
+from peg.envs.mujoco_render import Marker, OffscreenRenderer, StateRenderer  # isort: skip
 import mujoco  # isort: skip
-from peg.envs.base import GoalEnv
+from peg.envs.base import STATE_IMAGE_SIZE, GoalEnv
 
 MAZE = (
     "11111",
@@ -54,6 +54,8 @@ INIT_QPOS = np.array([0, 0, 0.55, 1, 0, 0, 0, 0, 1, 0, -1, 0, -1, 0, 1], np.floa
 XY_LOW, XY_HIGH = (-CELL / 2, -CELL / 2), (4 + CELL / 2, 6 + CELL / 2)
 BASE_VEL_LIMIT = (5.0, 5.0, 5.0, 15.0, 15.0, 15.0)
 JOINT_VEL_LIMIT = 30.0
+# render_state's goal marker: the success disc (radius SUCCESS_DISTANCE) on the floor, translucent.
+GOAL_RGBA = (0.1, 0.8, 0.2, 0.5)
 
 
 def ant_maze_xml() -> str:
@@ -99,6 +101,7 @@ class AntMazeEnv(GoalEnv):
         self.model = mujoco.MjModel.from_xml_string(ant_maze_xml())
         self.data = mujoco.MjData(self.model)
         self._renderer = OffscreenRenderer(self.model, render_size, camera="top")
+        self._state_renderer = StateRenderer(self.model, camera="top")
         self.obs_key = "state"
         self.episode_length = EPISODE_LENGTH
         joints = self.model.jnt_range[1:].astype(np.float64)
@@ -166,8 +169,28 @@ class AntMazeEnv(GoalEnv):
         """The top-down frame whatever the render mode (benchmarks, figures)."""
         return self._renderer.render(self.data)
 
+    def render_state(
+        self, state: np.ndarray, goal: np.ndarray | None = None, size: int = STATE_IMAGE_SIZE
+    ) -> np.ndarray:
+        """The maze from the top camera with the ant posed at ``state`` (29,; its quaternion
+        normalised) and the goal's success disc (radius 1.0) in green."""
+        state = self.checked_state(state)
+        qpos = state[: self.model.nq].copy()
+        norm = np.linalg.norm(qpos[3:7])
+        qpos[3:7] = qpos[3:7] / norm if norm > 0 else (1.0, 0.0, 0.0, 0.0)
+        markers = []
+        if goal is not None:
+            x, y = self.checked_state(goal)[:2]
+            markers.append(Marker("cylinder", (x, y, 0.02), (SUCCESS_DISTANCE, 0.02, 0), GOAL_RGBA))
+
+        def write(data: mujoco.MjData) -> None:
+            data.qpos[:] = qpos
+
+        return self._state_renderer.render(write, size, markers)
+
     def close(self) -> None:
         self._renderer.close()
+        self._state_renderer.close()
 
     def _observation(self, state: np.ndarray) -> dict[str, np.ndarray]:
         return {"state": state.copy(), "goal": self._goal.copy()}

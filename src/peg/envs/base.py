@@ -7,6 +7,9 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+STATE_IMAGE_SIZE = 256
+"""Default side in pixels of `GoalEnv.render_state` images (figures, GIFs)."""
+
 
 class GoalEnv(gym.Env):
     """A `gymnasium.Env` with goals.
@@ -63,6 +66,30 @@ class GoalEnv(gym.Env):
                 f"got {frame.shape} {frame.dtype}"
             )
         return frame.copy()
+
+    def render_state(
+        self, state: np.ndarray, goal: np.ndarray | None = None, size: int = STATE_IMAGE_SIZE
+    ) -> np.ndarray:
+        """A human-viewable uint8 (size, size, 3) image of an underlying state (``info["state"]``,
+        also a goal-space vector of the same shape), with a marker for ``goal`` where the env can
+        draw one cheaply. For figures: it never touches the running episode."""
+        raise NotImplementedError(
+            f"{type(self).__name__} cannot render an underlying state (no render_state)"
+        )
+
+    def position_map(self, size: int = STATE_IMAGE_SIZE) -> tuple[np.ndarray, tuple] | None:
+        """A top-down uint8 image of the world on which state dimensions 0 and 1 are x-y
+        positions, with its extent ``(x_min, x_max, y_min, y_max)``; None where the env has none
+        (figures then plot every state dimension over time instead of a path)."""
+        return None
+
+    def checked_state(self, state: np.ndarray) -> np.ndarray:
+        """A finite float64 state vector of the goal space's shape (for `render_state`)."""
+        array = np.asarray(state, dtype=np.float64)
+        shape = np.shape(self.goal_low)
+        if array.shape != shape or not np.isfinite(array).all():
+            raise ValueError(f"state must be a finite vector of shape {shape}, got {state!r}")
+        return array
 
     def state_to_goal(self, state: np.ndarray) -> np.ndarray:
         """Map an underlying state to the goal space (identity where G = S)."""

@@ -48,7 +48,7 @@ from gymnasium import spaces
 from nes_py.wrappers.joypad_space import JoypadSpace
 from PIL import Image
 
-from peg.envs.base import GoalEnv
+from peg.envs.base import STATE_IMAGE_SIZE, GoalEnv
 
 
 def _patch_nes_py_rom() -> None:
@@ -266,6 +266,16 @@ class MarioEnv(GoalEnv):
         if self.render_mode != "rgb_array":
             return None
         return self._screen.copy()
+
+    def render_state(
+        self, state: np.ndarray, goal: np.ndarray | None = None, size: int = STATE_IMAGE_SIZE
+    ) -> np.ndarray:
+        """Not available: a state (x, y, world, stage) does not determine a frame (enemies,
+        blocks, the timer); figures show Mario's image observations instead."""
+        raise NotImplementedError(
+            f"mario cannot render a state vector (x, y, world, stage) such as "
+            f"{np.asarray(state).tolist()}; use its image observations"
+        )
 
     def close(self) -> None:
         """Free the emulator (again: a no-op)."""

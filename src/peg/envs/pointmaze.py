@@ -362,6 +362,18 @@ class PointMazeEnv(GoalEnv):
             return None
         return self.core.render_human(self.state, self._goal)
 
+    def render_state(
+        self, state: np.ndarray, goal: np.ndarray | None = None, size: int = HUMAN_IMAGE_SIZE
+    ) -> np.ndarray:
+        """The maze with the agent (red) at ``state`` and the goal (green) at ``goal``."""
+        pos = self.checked_state(state)
+        marker = None if goal is None else self.checked_state(goal)
+        return self.core.render_human(pos, marker, int(size))
+
+    def position_map(self, size: int = HUMAN_IMAGE_SIZE) -> tuple[np.ndarray, tuple] | None:
+        """The floor and walls, extent the whole domain [-0.5, 9.5]^2."""
+        return self.core.background(int(size)), (LOW, HIGH, LOW, HIGH)
+
     def _observation(self, state: np.ndarray) -> dict[str, np.ndarray]:
         # Images are rendered from the reported float32 state so both views agree exactly.
         view = self.core.render(state[None])[0] if self.pixel else state.copy()

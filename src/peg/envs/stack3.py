@@ -42,9 +42,9 @@ import numpy as np
 from gymnasium import spaces
 
 # First: it chooses the headless GL backend before anything imports mujoco.
-from peg.envs.mujoco_render import OffscreenRenderer  # isort: skip
+from peg.envs.mujoco_render import Marker, OffscreenRenderer, StateRenderer  # isort: skip
 import mujoco  # isort: skip
-from peg.envs.base import GoalEnv
+from peg.envs.base import STATE_IMAGE_SIZE, GoalEnv
 
 EPISODE_LENGTH = 150
 FRAME_SKIP = 20
@@ -77,6 +77,11 @@ RAW_LOW = np.array([*SLAB_LOW, 0.0, 0.0, *(_BLOCK_LOW * NUM_BLOCKS)])
 RAW_HIGH = np.array([*SLAB_HIGH, FINGER_OPEN, FINGER_OPEN, *(_BLOCK_HIGH * NUM_BLOCKS)])
 STATE_DIM = 14
 BLOCK_COLORS = ("0.85 0.15 0.15 1", "0.15 0.7 0.2 1", "0.15 0.3 0.9 1")
+# render_state's goal marker: each cube's goal position as a translucent cube of its colour
+# (slightly larger, so a reached goal shows as a halo) and the goal grip point as a yellow dot.
+GOAL_ALPHA = 0.3
+GOAL_SCALE = 1.15
+GRIP_GOAL_RGBA = (1.0, 0.85, 0.0, 0.8)
 
 
 def stack3_xml() -> str:
@@ -265,6 +270,7 @@ class Stack3Env(GoalEnv):
         self.render_mode = render_mode
         self.sim = Stack3Sim()
         self._goal_data = mujoco.MjData(self.sim.model)
+        self._state_renderer = StateRenderer(self.sim.model, camera="front")
         self._renderer = OffscreenRenderer(self.sim.model, IMAGE_SIZE, camera="front")
         self._view_renderer = (
             self._renderer
@@ -349,9 +355,29 @@ class Stack3Env(GoalEnv):
         """The 64x64 front-camera frame whatever the render mode (benchmarks, figures)."""
         return self._renderer.render(self.sim.data)
 
+    def render_state(
+        self, state: np.ndarray, goal: np.ndarray | None = None, size: int = STATE_IMAGE_SIZE
+    ) -> np.ndarray:
+        """The normalised 14-d ``state`` (cubes upright, at rest) from the ``front`` camera, at
+        most 256 px; the goal's cubes as translucent cubes of their colours, its grip point a
+        yellow dot."""
+        raw = denormalize(self.checked_state(state))
+        markers = []
+        if goal is not None:
+            target = object_positions(denormalize(self.checked_state(goal)))
+            markers.append(Marker("sphere", target[0], (0.008, 0, 0), GRIP_GOAL_RGBA))
+            half = GOAL_SCALE * BLOCK_HALF
+            for pos, color in zip(target[1:], BLOCK_COLORS, strict=True):
+                rgba = (*map(float, color.split()[:3]), GOAL_ALPHA)
+                markers.append(Marker("box", pos, (half, half, half), rgba))
+        return self._state_renderer.render(
+            lambda data: self.sim.set_raw_state(raw, data), size, markers
+        )
+
     def close(self) -> None:
         self._renderer.close()
         self._view_renderer.close()
+        self._state_renderer.close()
 
     def _observation(self, state: np.ndarray) -> dict[str, np.ndarray]:
         view = self.render_frame() if self.pixel else state.copy()

@@ -24,8 +24,8 @@ import numpy as np
 from gymnasium import spaces
 
 # First: it chooses the headless GL backend before anything imports mujoco.
-from peg.envs.mujoco_render import OffscreenRenderer  # isort: skip
-from peg.envs.base import GoalEnv
+from peg.envs.mujoco_render import Marker, OffscreenRenderer, StateRenderer  # isort: skip
+from peg.envs.base import STATE_IMAGE_SIZE, GoalEnv
 
 # dm_control is imported only after peg.envs.mujoco_render has chosen the GL backend (an import
 # at the top would be sorted above it).
@@ -40,6 +40,10 @@ ACTION_REPEAT = 2
 # goals; pitch one turn; the six leg joints their model ranges (filled in from the model).
 X_LIMIT = 15.0
 HEIGHT_RANGE = (-1.3, 0.3)
+# render_state's goal marker: a translucent green post at the goal's x (the side camera tracks
+# the walker, so it shows when the walker is within about 1.5 m of it).
+GOAL_POST_HEIGHT = 1.4
+GOAL_RGBA = (0.1, 0.8, 0.2, 0.45)
 
 
 def eval_goals() -> np.ndarray:
@@ -65,6 +69,7 @@ class WalkerEnv(GoalEnv):
             dm_walker._CONTROL_TIMESTEP / self.physics.model.opt.timestep
         )
         self._renderer = OffscreenRenderer(self.physics.model.ptr, render_size, camera="side")
+        self._state_renderer = StateRenderer(self.physics.model.ptr, camera="side")
         self.obs_key = "state"
         self.episode_length = EPISODE_LENGTH
         joint_range = self.physics.model.jnt_range[3:].astype(np.float32)
@@ -138,8 +143,26 @@ class WalkerEnv(GoalEnv):
         """The side-camera frame whatever the render mode (benchmarks, figures)."""
         return self._renderer.render(self.physics.data.ptr)
 
+    def render_state(
+        self, state: np.ndarray, goal: np.ndarray | None = None, size: int = STATE_IMAGE_SIZE
+    ) -> np.ndarray:
+        """The walker at joint positions ``state`` (9,) from the side camera, a green post at the
+        goal's forward position."""
+        qpos = self.checked_state(state)
+        markers = []
+        if goal is not None:
+            x = float(self.checked_state(goal)[X_INDEX])
+            half = GOAL_POST_HEIGHT / 2
+            markers.append(Marker("cylinder", (x, 0.0, half), (0.03, half, 0.0), GOAL_RGBA))
+
+        def write(data: Any) -> None:
+            data.qpos[:] = qpos
+
+        return self._state_renderer.render(write, size, markers)
+
     def close(self) -> None:
         self._renderer.close()
+        self._state_renderer.close()
 
     def _observation(self, state: np.ndarray) -> dict[str, np.ndarray]:
         return {"state": state.copy(), "goal": self._goal.copy()}

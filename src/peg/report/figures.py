@@ -5,11 +5,14 @@ memory per step.
 Each figure has a data function (from an agent, an env or episodes) and a drawing function (one
 PNG or GIF each), so a report can redraw from saved data. `make_figures` does everything for a run
 directory, writing only ``<logdir>/figures/``. State environments get the same figures drawn with
-the environment's renderer (paths on the maze, rendered final states).
+the environment's `GoalEnv.render_state` (goals, final states, GIF frames); their open-loop
+figure is the x-y path on the env's `GoalEnv.position_map` where it has one (Point Maze), else
+every state dimension over time.
 """
 
 from __future__ import annotations
 
+import math
 import re
 from collections.abc import Sequence
 from pathlib import Path
@@ -24,8 +27,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
 from peg.agent import Agent
-from peg.envs.base import GoalEnv
-from peg.envs.pointmaze import HUMAN_IMAGE_SIZE
+from peg.envs.base import STATE_IMAGE_SIZE, GoalEnv
 from peg.replay import Replay
 from peg.run.driver import rollout
 from peg.run.evaluate import ACHIEVER_ONLY, goal_episodes
@@ -35,6 +37,10 @@ PANEL_INCHES = 1.1
 """Side of one image panel in the image-grid figures."""
 TITLE_INCHES = 0.35
 """Height of the header above an image grid."""
+DIM_COLUMNS = 6
+"""Panels per row of the state-dimension open-loop figure."""
+DIM_PANEL_INCHES = (1.8, 1.2)
+"""Width and height of one panel of the state-dimension open-loop figure."""
 
 
 # ------------------------------------------------------------------------------------ helpers
@@ -42,25 +48,18 @@ def _image_env(env: GoalEnv) -> bool:
     return env.obs_key == "image"
 
 
-def _render_state(env: GoalEnv, pos: np.ndarray, goal: np.ndarray | None = None) -> np.ndarray:
-    """A human-sized rendering of an underlying state (and goal marker) of a state env."""
-    core = getattr(env, "core", None)
-    if core is None or not hasattr(core, "render_human"):
-        raise NotImplementedError(f"{type(env).__name__} has no renderer for state figures")
-    return core.render_human(np.asarray(pos)[:2], None if goal is None else np.asarray(goal)[:2])
-
-
 def goal_image(env: GoalEnv, goal: np.ndarray) -> np.ndarray:
-    """What a goal looks like: the env's goal observation, or for state envs a rendering of the
-    agent at the goal."""
-    return env.goal_observation(goal) if _image_env(env) else _render_state(env, goal)
+    """What a goal looks like: the env's goal observation, or for state envs the goal state
+    rendered (`GoalEnv.render_state`)."""
+    return env.goal_observation(goal) if _image_env(env) else env.render_state(goal)
 
 
 def frame_image(env: GoalEnv, episode: dict[str, np.ndarray], t: int) -> np.ndarray:
-    """Row `t` of an episode as an image: the observation, or a rendering with the goal marker."""
+    """Row `t` of an episode as an image: the observation, or for state envs the state rendered
+    with the goal marker."""
     if _image_env(env):
         return episode[env.obs_key][t]
-    return _render_state(env, episode["state"][t], episode["goal"])
+    return env.render_state(episode["state"][t], episode["goal"], STATE_IMAGE_SIZE)
 
 
 def _upscale(image: np.ndarray, size: int) -> np.ndarray:
@@ -203,18 +202,68 @@ def plot_open_loop_path(
     return _save(fig, out)
 
 
+def dims_figure_size(dims: int, columns: int = DIM_COLUMNS) -> tuple[float, float]:
+    """(width, height) in inches of the state-dimension open-loop figure of `dims` dimensions."""
+    cols = min(columns, dims)
+    rows = math.ceil(dims / cols)
+    return cols * DIM_PANEL_INCHES[0], rows * DIM_PANEL_INCHES[1] + TITLE_INCHES + 0.25
+
+
+def plot_open_loop_dims(
+    truth: np.ndarray,
+    pred: np.ndarray,
+    context: int,
+    out: Path,
+    columns: int = DIM_COLUMNS,
+) -> Path:
+    """True and predicted value of every state dimension over the episode, one small panel per
+    dimension; the shaded rows before `context` are observed (reconstructions), the rest are
+    open-loop predictions (state envs without a position map)."""
+    truth, pred = np.asarray(truth, np.float64), np.asarray(pred, np.float64)
+    if truth.ndim != 2 or pred.shape != truth.shape:
+        raise ValueError(
+            f"truth and pred must be (T, D) of one shape, got {truth.shape}, {pred.shape}"
+        )
+    rows_t, dims = truth.shape
+    cols = min(columns, dims)
+    rows = math.ceil(dims / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=dims_figure_size(dims, columns), squeeze=False)
+    c = min(context, rows_t)
+    t = np.arange(rows_t)
+    for d, ax in enumerate(axes.flat):
+        if d >= dims:
+            ax.axis("off")
+            continue
+        ax.axvspan(-0.5, c - 0.5, color="0.9", lw=0)
+        ax.plot(t, truth[:, d], color="tab:blue", lw=1.0, label="true")
+        ax.plot(t, pred[:, d], color="tab:orange", lw=1.0, label="model")
+        ax.set_title(f"state[{d}]", fontsize=7, pad=2)
+        ax.tick_params(labelsize=5, length=2, pad=1)
+    axes.flat[0].legend(fontsize=5, loc="best")
+    height = fig.get_figheight()
+    fig.suptitle(
+        f"open-loop prediction: {c} steps observed (shaded), then imagined",
+        fontsize=8,
+        y=1 - 0.1 / height,
+        va="top",
+    )
+    fig.tight_layout(pad=0.3, h_pad=0.4, w_pad=0.3, rect=(0, 0, 1, 1 - TITLE_INCHES / height))
+    return _save(fig, out)
+
+
 def open_loop_figure(
     agent: Agent, env: GoalEnv, episode: dict[str, np.ndarray], out: Path, context: int = 5
 ) -> Path:
-    """Open-loop prediction of one replay episode, images or (state envs) paths."""
+    """Open-loop prediction of one replay episode: images (image envs), the x-y path on the
+    env's position map, or every state dimension over time."""
     pred = open_loop(agent, episode, env.obs_key, context)
     if _image_env(env):
         return plot_open_loop_images(episode[env.obs_key], pred, context, out)
-    low, high = float(np.min(env.goal_low)), float(np.max(env.goal_high))
-    background = env.core.background(HUMAN_IMAGE_SIZE)
-    return plot_open_loop_path(
-        background, (low, high, low, high), episode["state"], pred, context, out
-    )
+    position_map = env.position_map(STATE_IMAGE_SIZE)
+    if position_map is None:
+        return plot_open_loop_dims(episode["state"], pred, context, out)
+    background, extent = position_map
+    return plot_open_loop_path(background, extent, episode["state"], pred, context, out)
 
 
 # ----------------------------------------------------------------------------- final states
@@ -240,6 +289,7 @@ def plot_final_states(
 def final_states_figure(
     env: GoalEnv, goals: np.ndarray, episodes: Sequence[dict[str, np.ndarray]], out: Path
 ) -> Path:
+    """The final-states figure of one achiever episode per goal (rows of `goals`)."""
     goal_images = [goal_image(env, g) for g in goals]
     final = [frame_image(env, ep, len(ep["action"]) - 1) for ep in episodes]
     return plot_final_states(
