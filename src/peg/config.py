@@ -193,6 +193,10 @@ class Config:
     """auto = CUDA when available, else CPU; cuda without a GPU is an error."""
     precision: Literal["auto", "fp32", "bf16"] = "auto"
     """auto = bf16 autocast where the hardware supports it, float32 otherwise."""
+    compile: bool = False
+    """torch.compile the networks (MLPs, GRU cell, ensemble); a function that fails to compile
+    runs eagerly. Off by default: on the 2-core CPU it made the `cpu` update slower
+    (docs/results/speed.md); meant for GPUs."""
     envs: int = 1
     """Environments collected in parallel (batched policy inference)."""
     prefill: int = 5_000
@@ -237,7 +241,7 @@ class Config:
 # Fields that may differ between the saved config and a resumed run without --force-config.
 # `logdir`: a run directory that was moved or copied is still the same run.
 RESUMABLE_CHANGES = frozenset(
-    {"steps", "force_config", "progress", "device", "max_faults", "logdir"}
+    {"steps", "force_config", "progress", "device", "max_faults", "logdir", "compile"}
 )
 
 METHODS: dict[str, tuple[str, str]] = {

@@ -7,6 +7,7 @@ import functools
 from pathlib import Path
 
 import torch
+from torch import nn
 
 from peg.errors import ConfigError
 
@@ -54,3 +55,21 @@ def autocast(device: torch.device, precision: str) -> contextlib.AbstractContext
     if precision == "bf16":
         return torch.autocast(device.type, dtype=torch.bfloat16)
     return contextlib.nullcontext()
+
+
+def compile_networks(root: nn.Module) -> int:
+    """`torch.compile` every network of `root` in place (MLPs, the GRU cell, the ensemble);
+    returns how many. Parameters and state-dict keys are unchanged, so checkpoints are the same
+    with or without it. A module whose compilation fails falls back to eager execution."""
+    from peg.models.nets import EnsembleMLP, LayerNormGRUCell, Sequential
+
+    # All instances of a class share one code object, and dynamo keeps a cache entry per
+    # instance and input shape: the default limit (8) would silently leave most of them eager.
+    torch._dynamo.config.cache_size_limit = max(torch._dynamo.config.cache_size_limit, 256)
+    torch._dynamo.config.suppress_errors = True
+    count = 0
+    for module in root.modules():
+        if isinstance(module, Sequential | LayerNormGRUCell | EnsembleMLP):
+            module.compile(dynamic=False)
+            count += 1
+    return count
