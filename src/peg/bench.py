@@ -74,14 +74,15 @@ def bench_update(cfg: Config, warmup: int = 1, repeats: int = 5) -> dict[str, An
     batches = 2 if cfg.recent_batch else 1
     for _ in range(warmup):
         agent.train_step(batch)
-    times = []
+    times, cpu_times = [], []
     for _ in range(repeats):
         _sync(device)
-        start = time.perf_counter()
+        start, cpu_start = time.perf_counter(), time.process_time()
         for _ in range(batches):
             agent.train_step(batch)
         _sync(device)
         times.append(time.perf_counter() - start)
+        cpu_times.append(time.process_time() - cpu_start)
     counter = FlopCounterMode(display=False)
     with counter:
         agent.train_step(batch)
@@ -98,6 +99,9 @@ def bench_update(cfg: Config, warmup: int = 1, repeats: int = 5) -> dict[str, An
         "batches_per_update": batches,
         "sec_per_update": sec,
         "sec_per_update_all": times,
+        # CPU seconds of this process: with one thread, robust to other jobs on the machine.
+        "cpu_sec_per_update": statistics.median(cpu_times),
+        "compile": cfg.compile,
         "flops": flops,
         "fp32_flops_per_s": rates["fp32"],
         "bf16_flops_per_s": rates["bf16"],

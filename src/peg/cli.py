@@ -137,14 +137,19 @@ def cmd_bench(args: Sequence[str]) -> int:
     parser.add_argument("what", choices=["update", "pickers"])
     parser.add_argument("--json", action="store_true", help="print JSON (pickers: a list)")
     parser.add_argument("--repeats", type=int, default=5, help="timed repetitions (median)")
+    parser.add_argument(
+        "--warmup", type=int, default=1, help="untimed updates first (--compile needs 3)"
+    )
     ns, rest = parser.parse_known_args(list(args))
     if ns.repeats <= 0:
         raise PegError(f"--repeats must be a positive integer, got {ns.repeats}")
+    if ns.warmup < 0:
+        raise PegError(f"--warmup must be a non-negative integer, got {ns.warmup}")
     cfg = parse_train_config(rest)
     from peg.bench import bench_pickers, bench_update
 
     if ns.what == "update":
-        result = bench_update(cfg, repeats=ns.repeats)
+        result = bench_update(cfg, warmup=ns.warmup, repeats=ns.repeats)
         if ns.json:
             print(json.dumps(result))
         else:
@@ -189,7 +194,7 @@ def cmd_sweep(args: Sequence[str]) -> int:
         prog="peg sweep",
         description="Run the trials of a sweep file on Ray Tune, each a run directory under "
         "the sweep directory. Rerunning skips finished trials and resumes the others. Exit "
-        "code 1 when a trial failed (the others still run).",
+        "code 1 when a trial failed (the others still run) or the sweep was stopped.",
     )
     parser.add_argument("spec", type=Path, help="sweep file (YAML; see sweeps/)")
     parser.add_argument(
@@ -224,7 +229,7 @@ def cmd_sweep(args: Sequence[str]) -> int:
     rows = run_sweep(spec, address=ns.address, num_cpus=ns.num_cpus)
     print(summary(rows))
     print(f"sweep directory: {spec.dir} (peg report {spec.dir}; tensorboard --logdir {spec.dir})")
-    return 1 if any(r["status"] == "failed" for r in rows) else 0
+    return 1 if any(r["status"] in ("failed", "stopped") for r in rows) else 0
 
 
 def cmd_report(args: Sequence[str]) -> int:
