@@ -1,0 +1,92 @@
+"""Point Maze exploration coverage of run directories, from their replay files.
+
+    python benchmarks/maze_coverage.py OUT.png LABEL=RUN_DIR... [--json OUT.json]
+
+Coverage after n env steps = the fraction of the maze's 100 cells that some replay state of the
+first n steps lies in (prefill included). Runs with the same LABEL prefix before ``-s`` (e.g.
+``peg-s0``, ``peg-s1``) are drawn in one colour. Prints one JSON object per run: its env steps,
+final coverage and coverage at the `--at` steps.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+
+from peg.report.figures import episode_files, read_episode_file
+
+CELLS = 10  # Point Maze: 10 x 10 unit cells centred on integers 0..9
+
+
+def coverage_curve(run: Path) -> tuple[np.ndarray, np.ndarray]:
+    """(env steps, fraction of cells visited so far) after each stored episode, in order."""
+    seen = np.zeros((CELLS, CELLS), bool)
+    steps, covered, total = [], [], 0
+    for _, path in episode_files(run / "replay"):
+        ep = read_episode_file(path)
+        if ep is None:
+            continue
+        cells = np.clip(np.rint(ep["state"][:, :2]).astype(int), 0, CELLS - 1)
+        seen[cells[:, 0], cells[:, 1]] = True
+        total += len(ep["action"]) - 1
+        steps.append(total)
+        covered.append(seen.mean())
+    return np.asarray(steps), np.asarray(covered)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("out", type=Path)
+    parser.add_argument("runs", nargs="+", help="LABEL=RUN_DIR")
+    parser.add_argument("--at", type=int, nargs="*", default=[5000, 10000, 15000, 20000])
+    parser.add_argument("--json", type=Path, default=None)
+    ns = parser.parse_args()
+    rows = []
+    fig, ax = plt.subplots(figsize=(6, 3.6))
+    colours: dict[str, str] = {}
+    for item in ns.runs:
+        label, run = item.split("=", 1)
+        steps, cov = coverage_curve(Path(run))
+        group = label.split("-s")[0]
+        colour = colours.setdefault(group, f"C{len(colours)}")
+        ax.plot(
+            steps,
+            cov,
+            color=colour,
+            label=group if group not in ax.get_legend_handles_labels()[1] else None,
+        )
+        at = {
+            str(s): float(cov[np.searchsorted(steps, s)])
+            for s in ns.at
+            if len(steps) and s <= steps[-1]
+        }
+        rows.append(
+            {
+                "run": label,
+                "env_steps": int(steps[-1]) if len(steps) else 0,
+                "coverage": float(cov[-1]) if len(cov) else 0.0,
+                "coverage_at": at,
+            }
+        )
+        print(json.dumps(rows[-1]))
+    ax.set_xlabel("env steps")
+    ax.set_ylabel("maze cells visited (of 100)")
+    ax.set_ylim(0, 1.02)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    ns.out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(ns.out, dpi=110)
+    if ns.json:
+        ns.json.write_text(json.dumps(rows, indent=1) + "\n")
+
+
+if __name__ == "__main__":
+    main()
