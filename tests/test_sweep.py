@@ -84,6 +84,13 @@ def test_missing_sweep_file_and_bad_flags(tmp_path, capsys):
     assert "--cpus-per-trial must be > 0, got 0.0" in capsys.readouterr().err
     assert main(["sweep", smoke, "--num-cpus", "0", "--dir", str(tmp_path / "s")]) == 2
     assert "--num-cpus must be a positive integer, got 0" in capsys.readouterr().err
+    assert main(["sweep", smoke, "--address", "127.0.0.1:1", "--dir", str(tmp_path / "s")]) == 2
+    assert "cannot reach a Ray cluster at 127.0.0.1:1" in capsys.readouterr().err
+    assert main(["sweep", smoke, "--address", "nowhere", "--dir", str(tmp_path / "s")]) == 2
+    assert "--address must be HOST:PORT, ray://HOST:PORT or auto, got 'nowhere'" in (
+        capsys.readouterr().err
+    )
+    assert not (tmp_path / "s").exists()
 
 
 @pytest.mark.slow

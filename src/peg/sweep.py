@@ -88,8 +88,15 @@ def run_trial(config: dict[str, Any]) -> dict[str, Any]:
     with open(log, "a") as out:
         out.write(f"$ peg train {' '.join(trial['args'])}\n")
         out.flush()
+        # Its own session: Ray's kill of the worker's process group does not reach it; it
+        # gets SIGTERM (checkpoint, exit) from _die_with_parent instead.
         rc = subprocess.run(
-            cmd, stdout=out, stderr=subprocess.STDOUT, env=env, preexec_fn=_die_with_parent
+            cmd,
+            stdout=out,
+            stderr=subprocess.STDOUT,
+            env=env,
+            preexec_fn=_die_with_parent,
+            start_new_session=True,
         ).returncode
     if rc != 0:
         raise TrialError(f"peg train exited with code {rc}: {_error_line(log)}")
@@ -137,6 +144,21 @@ def _row(spec: SweepSpec, trial: Trial) -> dict[str, Any]:
     return row
 
 
+def _check_reachable(address: str) -> None:
+    """Fail fast on a HOST:PORT nobody listens on (Ray itself retries for minutes)."""
+    import socket
+
+    if address == "auto" or "://" in address:
+        return
+    host, _, port = address.rpartition(":")
+    if not host or not port.isdigit():
+        raise ConfigError(f"--address must be HOST:PORT, ray://HOST:PORT or auto, got {address!r}")
+    try:
+        socket.create_connection((host, int(port)), timeout=10).close()
+    except OSError as e:
+        raise PegError(f"cannot reach a Ray cluster at {address} ({e.strerror or e})") from e
+
+
 def _ray_trial_name(trial: Any) -> str:
     return trial.config["trial"]["name"]
 
@@ -149,6 +171,10 @@ def _ray_results(
     # (and double the runs TensorBoard shows); the run directories hold them. Only its small
     # result.json per trial is kept.
     os.environ.setdefault("TUNE_DISABLE_AUTO_CALLBACK_LOGGERS", "1")
+    # A stopped trial's worker is killed; Ray would SIGKILL its `peg train` with it. Left alone,
+    # peg train gets SIGTERM (_die_with_parent), checkpoints and exits (a local Ray only; on a
+    # cluster a killed trial resumes from its last periodic checkpoint).
+    os.environ.setdefault("RAY_kill_child_processes_on_worker_exit", "false")
     try:
         import ray
         from ray import tune
@@ -217,6 +243,8 @@ def run_sweep(
     """Run every trial of `spec` that has not finished; returns the rows of sweep.json."""
     if num_cpus is not None and num_cpus <= 0:
         raise ConfigError(f"--num-cpus must be a positive integer, got {num_cpus}")
+    if address:
+        _check_reachable(address)
     trials = spec.trials()
     rows = [_row(spec, t) for t in trials]
     for trial, row in zip(trials, rows, strict=True):
@@ -243,8 +271,16 @@ def run_sweep(
             got = results.get(row["name"], {"error": "not run (the sweep was stopped)"})
             if "error" in got:
                 row.update(status="failed", error=got["error"])
-            else:
+            elif is_finished(spec.dir / row["logdir"], row["steps"]):
                 row["status"] = "finished"
+            else:  # the sweep was stopped (Ctrl-C) while the trial ran or waited
+                last = final_eval(spec.dir / row["logdir"])
+                reached = 0 if last is None else last["step"]
+                row.update(
+                    status="stopped",
+                    error=f"last evaluated at {reached} of {row['steps']} env steps; rerun the "
+                    "sweep to resume",
+                )
     for row in rows:
         last = final_eval(spec.dir / row["logdir"])
         row["success_mean"] = None if last is None else last["success_mean"]
@@ -285,6 +321,6 @@ def summary(rows: list[dict[str, Any]]) -> str:
         shown = "nan" if isinstance(value, float) and math.isnan(value) else f"{value:.3f}"
         lines.append(f"  {shown}  {row['name']} ({row['env_steps']} env steps)")
     for row in rows:
-        if row["status"] == "failed":
-            lines.append(f"FAILED {row['name']}: {row['error']}")
+        if row["status"] in ("failed", "stopped"):
+            lines.append(f"{row['status'].upper()} {row['name']}: {row['error']}")
     return "\n".join(lines)
