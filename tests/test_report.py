@@ -239,3 +239,23 @@ def test_bad_report_arguments_are_one_line_errors(tmp_path, capsys):
         assert main(["report", *args]) == 2
         err = capsys.readouterr().err.strip()
         assert message in err and len(err.splitlines()) == 1, err
+
+
+def test_goal_maps_of_long_runs_read_evenly_spaced_episodes(tmp_path):
+    from peg.replay import Replay
+    from peg.report.goal_map import goals_and_reached
+
+    replay = Replay(10_000, tmp_path / "replay")
+    for i in range(10):
+        replay.add(
+            {
+                "state": np.full((51, 2), i, np.float32),
+                "action": np.zeros((51, 2), np.float32),
+                "is_first": np.eye(1, 51, dtype=bool)[0],
+                "goal": np.array([9, i], np.float32),
+            }
+        )
+    goals, reached, index = goals_and_reached(tmp_path, max_episodes=4)
+    assert index.tolist() == [0, 3, 6, 9]
+    assert goals[:, 1].tolist() == [0, 3, 6, 9] and reached[:, 0].tolist() == [0, 3, 6, 9]
+    assert len(goals_and_reached(tmp_path)[2]) == 10

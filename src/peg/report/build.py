@@ -33,6 +33,8 @@ RUN_FIGURES = (
     ("memory.png", "replay bytes per env step"),
 )
 GOAL_MAP_ENVS = ("pointmaze",)
+GOAL_MAP_EPISODES = 400
+"""Episodes read per run for its goal map, evenly spaced (a 600k-step run has 12,000)."""
 
 
 # --------------------------------------------------------------------------------- numbers
@@ -178,12 +180,15 @@ def _run_section(run: Run, out: Path, draw_figures: bool) -> list[h.Html]:
         goal = gif.stem.removeprefix("eval_goal_")
         items.append(h.figure(dst.relative_to(out).as_posix(), f"evaluation episode, goal {goal}"))
     if run.env in GOAL_MAP_ENVS and any((run.path / "replay").glob("ep-*.npz")):
-        dst = plot_goal_maps({run.slug: run.path}, here / "goal_map.png")
+        dst = plot_goal_maps(
+            {run.slug: run.path}, here / "goal_map.png", max_episodes=GOAL_MAP_EPISODES
+        )
         items.append(
             h.figure(
                 dst.relative_to(out).as_posix(),
                 "goal-picker map (paper Figure 9): goals chosen (crosses) and final positions "
-                "(dots) of the training episodes, in four windows of training time",
+                f"(dots) of the training episodes (at most {GOAL_MAP_EPISODES}, evenly spaced), "
+                "in four windows of training time",
             )
         )
     final = run.final
