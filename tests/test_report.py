@@ -259,3 +259,57 @@ def test_goal_maps_of_long_runs_read_evenly_spaced_episodes(tmp_path):
     assert index.tolist() == [0, 3, 6, 9]
     assert goals[:, 1].tolist() == [0, 3, 6, 9] and reached[:, 0].tolist() == [0, 3, 6, 9]
     assert len(goals_and_reached(tmp_path)[2]) == 10
+
+
+def _fake_run(logdir: Path, seed: int, **fields) -> None:
+    """A run directory with a config and two evaluations, without training."""
+    import yaml
+
+    from peg import config as config_lib
+    from peg.run.logger import Logger
+
+    cfg = config_lib.base_config("pointmaze", ("debug",))
+    for key, value in {"seed": seed, "logdir": str(logdir), **fields}.items():
+        config_lib._set_field(cfg, key, value)
+    logdir.mkdir(parents=True)
+    (logdir / "config.yaml").write_text(yaml.safe_dump(config_lib.to_dict(cfg)))
+    logger = Logger(logdir, tensorboard=False)
+    for step, success in ((100, 0.0), (200, 0.1 * seed)):
+        logger.log(step, {"eval/success_mean": success, "time/elapsed": step / 10})
+    logger.close()
+
+
+def test_settings_are_labelled_by_their_sweep_cell_or_what_differs(tmp_path):
+    from peg.report.collect import find_runs, group_runs
+
+    sweep = tmp_path / "sweep"
+    cells = [
+        {"method": "novelty", "novelty.buffer_size": 60},
+        {"method": "peg", "planner.kind": "mppi"},
+    ]
+    rows = []
+    for cell in cells:
+        for seed in (0, 1):
+            name = f"{cell['method']}-{seed}"
+            fields = {k: v for k, v in cell.items()}
+            _fake_run(sweep / "trials" / name, seed, **fields)
+            rows.append({"name": name, "logdir": f"trials/{name}", "cell": cell, "seed": seed})
+    (sweep / "sweep.json").write_text(json.dumps({"trials": rows}))
+    _fake_run(tmp_path / "plain" / "a", 0, **{"behavior.horizon": 7})
+    _fake_run(tmp_path / "plain" / "b", 0, **{"behavior.horizon": 9})
+    groups = group_runs(find_runs([sweep, tmp_path / "plain"]))
+    labels = {g.label: len(g.runs) for g in groups}
+    # The sweep's settings name only what the sweep file set (not the novelty fields the peg
+    # trials share with the default); plain runs name the field that differs.
+    assert labels == {
+        "novelty [novelty.buffer_size=60]": 2,
+        "peg [planner.kind=mppi]": 2,
+        "peg [behavior.horizon=7]": 1,
+        "peg [behavior.horizon=9]": 1,
+    }
+    out = tmp_path / "out"
+    assert main(["report", str(sweep), str(tmp_path / "plain"), "--out", str(out)]) == 0
+    page = parse(out / "report.html")
+    header = next(r for r in page.rows if r and r[0] == "setting")
+    first = page.rows[page.rows.index(header) + 1]
+    assert first[0] == "novelty [novelty.buffer_size=60]" and first[4].startswith("0.050 [")

@@ -1,9 +1,9 @@
 """Find the runs under run and sweep directories and group them into seeds of one setting.
 
-Only reads: config.yaml as YAML (so runs of older versions and live runs work) and
-metrics.jsonl. Runs with the same config except seed, logdir and the fields a resume may
-change (steps, device, ...) are one group; a group's label is its method plus the fields that
-differ between the groups of its environment.
+Only reads: config.yaml as YAML (so runs of older versions and live runs work), metrics.jsonl
+and a sweep's sweep.json. Runs with the same config except seed, logdir and the fields a resume
+may change (steps, device, ...) are one group; a group's label is its method plus the fields its
+sweep file set for it, or else the fields that differ between the groups of its environment.
 """
 
 from __future__ import annotations
@@ -49,6 +49,8 @@ class Run:
     curve: dict[str, list[float]]
     sweep: Path | None = None
     """The sweep directory the run belongs to, if any."""
+    cell: dict[str, Any] | None = None
+    """Its grid cell in that sweep (the swept fields), if listed in sweep.json."""
 
     @property
     def env(self) -> str:
@@ -95,6 +97,7 @@ def find_runs(paths: list[Path]) -> list[Run]:
     defaults = flatten(config_lib.to_dict(config_lib.Config()))
     runs: list[Run] = []
     slugs: set[str] = set()
+    cells: dict[Path, dict[Path, dict[str, Any]]] = {}
     for root in paths:
         root = Path(root)
         if not root.is_dir():
@@ -114,7 +117,16 @@ def find_runs(paths: list[Path]) -> list[Run]:
                 i += 1
                 slug = f"{base}_{i}"
             slugs.add(slug)
-            runs.append(_read_run(path, slug, defaults, sweep))
+            run = _read_run(path, slug, defaults, sweep)
+            if sweep is not None:
+                if sweep not in cells:
+                    cells[sweep] = {
+                        (sweep / row["logdir"]).resolve(): row.get("cell") or {}
+                        for row in read_sweep(sweep) or []
+                        if "logdir" in row
+                    }
+                run.cell = cells[sweep].get(path.resolve())
+            runs.append(run)
     return runs
 
 
@@ -122,6 +134,11 @@ def _show(value: Any) -> str:
     if isinstance(value, tuple):
         return ",".join(_show(v) for v in value)
     return str(value)
+
+
+def _by_cell(members: list[Run]) -> bool:
+    """Whether a setting's runs are trials of one sweep cell."""
+    return members[0].cell is not None and all(r.cell == members[0].cell for r in members)
 
 
 def group_runs(runs: list[Run]) -> list[Group]:
@@ -141,17 +158,30 @@ def group_runs(runs: list[Run]) -> list[Group]:
     for env, _ in parts_of:
         presets_per_env[env] = presets_per_env.get(env, 0) + 1
     for (env, preset), settings in parts_of.items():
-        names = sorted({k for cfg, _ in settings for k in cfg})
+        # Fields that differ among the settings not labelled by a sweep cell.
+        plain = [cfg for cfg, members in settings if not _by_cell(members)]
+        names = sorted({k for cfg in plain for k in cfg})
         varying = [
             k
             for k in names
             if k not in ("env", "method", "picker", "schedule")
-            and len({cfg.get(k) for cfg, _ in settings}) > 1
+            and len({cfg.get(k) for cfg in plain}) > 1
         ]
         for cfg, members in settings:
             parts = [f"preset={_show(preset)}"] if presets_per_env[env] > 1 else []
-            parts += [f"{k}={_show(cfg.get(k))}" for k in varying]
+            if _by_cell(members):
+                # A sweep's trials: the fields the sweep file set for them.
+                cell = members[0].cell or {}
+                parts += [f"{k}={_show(v)}" for k, v in cell.items() if k != "method"]
+            else:
+                parts += [f"{k}={_show(cfg.get(k))}" for k in varying]
             method = members[0].method
             label = method + (f" [{', '.join(parts)}]" if parts else "")
             groups.append(Group(env, method, label, members))
+    seen: dict[tuple[str, str], int] = {}
+    for group in groups:  # equal labels of different settings: name a run of each
+        seen[(group.env, group.label)] = seen.get((group.env, group.label), 0) + 1
+    for group in groups:
+        if seen[(group.env, group.label)] > 1:
+            group.label = f"{group.label} ({group.runs[0].slug})"
     return groups
