@@ -268,7 +268,7 @@ def run_sweep(
     if todo:
         results = _ray_results(spec, todo, address, num_cpus)
         for row in todo:
-            got = results.get(row["name"], {"error": "not run (the sweep was stopped)"})
+            got = results.get(row["name"], {})
             if "error" in got:
                 row.update(status="failed", error=got["error"])
             elif is_finished(spec.dir / row["logdir"], row["steps"]):
