@@ -294,6 +294,12 @@ def test_settings_are_labelled_by_their_sweep_cell_or_what_differs(tmp_path):
             fields = {k: v for k, v in cell.items()}
             _fake_run(sweep / "trials" / name, seed, **fields)
             rows.append({"name": name, "logdir": f"trials/{name}", "cell": cell, "seed": seed})
+    error = "planner.kind must be one of ('cem', 'mppi'), got 'grid'"
+    failed = {"method": "peg", "planner.kind": "grid"}
+    rows.append(
+        {"name": "bad-0", "logdir": "trials/bad-0", "cell": failed, "seed": 0}
+        | {"status": "failed", "error": error}
+    )
     (sweep / "sweep.json").write_text(json.dumps({"trials": rows}))
     _fake_run(tmp_path / "plain" / "a", 0, **{"behavior.horizon": 7})
     _fake_run(tmp_path / "plain" / "b", 0, **{"behavior.horizon": 9})
@@ -313,3 +319,9 @@ def test_settings_are_labelled_by_their_sweep_cell_or_what_differs(tmp_path):
     header = next(r for r in page.rows if r and r[0] == "setting")
     first = page.rows[page.rows.index(header) + 1]
     assert first[0] == "novelty [novelty.buffer_size=60]" and first[4].startswith("0.050 [")
+    # The trial that never ran is listed last in the sweep table, with its error.
+    header = next(r for r in page.rows if r and r[0] == "rank")
+    trial_rows = page.rows[page.rows.index(header) + 1 :][: len(rows)]
+    assert trial_rows[-1][1] == "bad-0"
+    assert f"failed: {error}" in trial_rows[-1]
+    assert trial_rows[-1][-1] == "-"
