@@ -50,8 +50,13 @@ class GoalEnv(gym.Env):
         """Replace the current episode's goal without moving the agent; returns (obs, info).
         The driver uses it to pick a goal after seeing the first observation of an episode.
         ``observation``: the goal's stored frame (pixel envs), used as the goal image instead of
-        one made from the vector; state envs ignore it (their goal observation is the vector)."""
-        raise NotImplementedError
+        one made from the vector; state envs ignore it (their goal observation is the vector).
+
+        This template suits the envs that use `step`'s: it keeps ``_goal`` and ``_goal_obs``."""
+        self._goal = self.checked_goal(goal)
+        self._goal_obs = self.goal_view(self._goal, observation)
+        state = self.state
+        return self._observation(state), self._info(state)
 
     def goal_view(self, goal: np.ndarray, observation: np.ndarray | None) -> np.ndarray:
         """The goal observation of a pixel env: the given stored frame, checked against the goal

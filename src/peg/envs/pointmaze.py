@@ -343,15 +343,6 @@ class PointMazeEnv(GoalEnv):
         self._steps = 0
         return self.set_goal(self.reset_goal(options))
 
-    def set_goal(
-        self, goal: np.ndarray, observation: np.ndarray | None = None
-    ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-        """Replace the current episode's goal (clipped to the domain) without moving the agent."""
-        self._goal = self.checked_goal(goal)
-        self._goal_obs = self.goal_view(self._goal, observation)
-        state = self.state
-        return self._observation(state), self._info(state)
-
     def _advance(self, action: np.ndarray) -> None:
         """Move by ``action`` (clipped to [-0.95, 0.95]), stopping at walls."""
         self._pos = self.core.step(self._pos[None], action[None])[0]

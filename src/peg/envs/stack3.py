@@ -333,15 +333,6 @@ class Stack3Env(GoalEnv):
         self._steps = 0
         return self.set_goal(self.reset_goal(options))
 
-    def set_goal(
-        self, goal: np.ndarray, observation: np.ndarray | None = None
-    ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-        """Replace the goal (clipped to [0, 1]) without moving anything."""
-        self._goal = self.checked_goal(goal)
-        self._goal_obs = self.goal_view(self._goal, observation)
-        state = self.state
-        return self._observation(state), self._info(state)
-
     def _advance(self, action: np.ndarray) -> None:
         self.sim.apply(action)
 

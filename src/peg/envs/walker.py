@@ -121,14 +121,6 @@ class WalkerEnv(GoalEnv):
         self._steps = 0
         return self.set_goal(self.reset_goal(options))
 
-    def set_goal(
-        self, goal: np.ndarray, observation: np.ndarray | None = None
-    ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-        """Replace the goal (clipped to the goal bounds) without moving the walker."""
-        self._goal = self.checked_goal(goal)
-        state = self.state
-        return self._observation(state), self._info(state)
-
     def _advance(self, action: np.ndarray) -> None:
         self.physics.set_control(np.clip(action, -1.0, 1.0))
         self.physics.step(self._substeps)
