@@ -6,7 +6,9 @@ For the training episodes in `--bins` equal spans (prefill included in the first
 span: the achiever phase's net displacement (start to hand-over) and mean |action|, the
 explorer phase's net displacement (hand-over to the end), its path length (sum of step lengths)
 and mean |action|, and the farthest distance from the start. An explorer whose path is many
-times its net displacement moves fast without getting anywhere (it oscillates).
+times its net displacement moves fast without getting anywhere (it oscillates). For reference,
+the last line is uniformly random actions over the same number of steps: the second halves of
+the random prefill episodes (the run's `prefill` env steps, from its config.yaml).
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 from peg.report.figures import episode_files, read_episode_file
 
@@ -53,6 +56,23 @@ def main() -> None:
         rows = [phase_motion(ep) for i in span if (ep := read_episode_file(files[i][1]))]
         mean = {k: round(float(np.nanmean([r[k] for r in rows])), 2) for k in rows[0]}
         print(json.dumps({"episodes": [int(span[0]), int(span[-1])], **mean}))
+    prefill = yaml.safe_load((ns.run / "config.yaml").read_text())["prefill"]
+    paths, displacements, done = [], [], 0
+    for _, path in files:
+        ep = read_episode_file(path)
+        if ep is None or done >= prefill:
+            break
+        done += len(ep["action"]) - 1
+        tail = ep["state"][len(ep["state"]) // 2 :]
+        paths.append(np.linalg.norm(np.diff(tail, axis=0), axis=1).sum())
+        displacements.append(np.linalg.norm(tail[-1] - tail[0]))
+    reference = {"random_actions_displacement": float(np.mean(displacements))}
+    reference["random_actions_path"] = float(np.mean(paths))
+    print(
+        json.dumps(
+            {"prefill_episodes": len(paths)} | {k: round(v, 2) for k, v in reference.items()}
+        )
+    )
 
 
 if __name__ == "__main__":
