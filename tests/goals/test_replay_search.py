@@ -121,9 +121,8 @@ def test_pixel_goals_are_the_stored_frames_not_renders(debug_cfg, known_fitness,
     rendering, and the driver hands that frame to the env as the goal image."""
     env = make_env("pointmaze-pixel")
     replay = Replay(10**6)
-    for ep in rollout(
-        [env], None, [EpisodePlan(True, True)], lambda *_: np.zeros(2, np.float32), seeds=[0]
-    ):
+    plans, rng = [EpisodePlan(True, True)], np.random.default_rng(0)
+    for ep in rollout([env], None, plans, lambda *_: np.zeros(2, np.float32), [0], rng=rng):
         replay.add(ep)
     stored = next(replay.episodes())
     # The fitness prefers the row whose frame has the largest pixel sum.
@@ -134,7 +133,7 @@ def test_pixel_goals_are_the_stored_frames_not_renders(debug_cfg, known_fitness,
 
     _, info = env.reset(seed=0)
     monkeypatch.setattr(env, "goal_observation", no_render)
-    picker = ReplaySearchPicker(debug_cfg, env)
+    picker = make(debug_cfg, env, candidates=5000)  # more than the 51 rows: every row once
     ctx = PickContext(IdentityEncoder(), env, replay, None, info["state"], np.random.default_rng(0))
     goal = picker.pick(ctx)
     assert isinstance(goal, Goal)
