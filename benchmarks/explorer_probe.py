@@ -1,0 +1,69 @@
+"""What the explorer's objective rewards, from a run's latest checkpoint.
+
+    python benchmarks/explorer_probe.py RUN_DIR [--seed 0]
+
+Imagines 15-step rollouts (the behaviour horizon) from the posterior states of one 16 x 50
+replay batch with four action rules (the explorer's policy sampled and its mode, uniform random
+actions, zero actions) and prints, per rule, the mean intrinsic reward per step (ensemble
+disagreement) and the decoded positions' net displacement and path length. A policy that
+barely beats random or standing still means the objective is flat. Reads the run directory only.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from peg.replay import Replay
+from peg.report.figures import episode_files, read_episode_file
+from peg.run.evaluate import load_run
+from peg.run.trainer import to_batch
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("run", type=Path)
+    parser.add_argument("--seed", type=int, default=0)
+    ns = parser.parse_args()
+    cfg, agent, _ = load_run(ns.run)
+    torch.manual_seed(ns.seed)
+    replay = Replay(cfg.replay_capacity)  # in memory: the run's files are only read
+    for _, path in episode_files(ns.run / "replay"):
+        if (episode := read_episode_file(path)) is not None:
+            replay.add(episode)
+    sample = replay.sample(16, 50, rng=np.random.default_rng(ns.seed))
+    batch = to_batch(sample, agent.wm.spec.kind, agent.device)
+    explorer, rssm = agent.explorer, agent.wm.rssm
+    action_dim = agent.spec.action_dim
+
+    def uniform(feat: torch.Tensor) -> torch.Tensor:
+        return torch.rand(feat.shape[0], action_dim, device=feat.device) * 2 - 1
+
+    rules = {
+        "policy sample": lambda f: explorer.ac.act(f, None, True),
+        "policy mode": lambda f: explorer.ac.act(f, None, False),
+        "uniform random": uniform,
+        "zero action": lambda f: torch.zeros(f.shape[0], action_dim, device=f.device),
+    }
+    with torch.no_grad(), agent.autocast():
+        _, post, _ = agent.wm.loss(batch)
+        start = post.map(lambda x: x.reshape(-1, x.shape[-1]))
+        for name, rule in rules.items():
+            states, actions = rssm.imagine(start, rule, cfg.behavior.horizon)
+            reward = explorer.reward(states, actions).float()
+            pos = agent.wm.decoder(states.feat()).float()[..., :2]
+            row = {
+                "actions": name,
+                "intrinsic_reward_per_step": round(reward.mean().item(), 5),
+                "displacement": round((pos[-1] - pos[0]).norm(dim=-1).mean().item(), 2),
+                "path": round((pos[1:] - pos[:-1]).norm(dim=-1).sum(0).mean().item(), 2),
+            }
+            print(json.dumps(row))
+
+
+if __name__ == "__main__":
+    main()
