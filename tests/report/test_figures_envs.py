@@ -142,3 +142,14 @@ def test_stack3_run_figures_end_to_end(tmp_path) -> None:
     gif = iio.imread(result["gif"], index=None)
     assert 2 <= len(gif) <= 26 and gif.shape[1:3] == (256, 2 * 256 + 8)
     assert gif[0, :, -256:, :3].std() > 5  # the goal beside each frame
+
+
+def test_goal_strip_has_one_panel_per_goal(tmp_path) -> None:
+    env = make_env("pointmaze")
+    out = figures.goal_strip_figure(env, tmp_path / "goals.png", columns=4)
+    image = iio.imread(out)
+    assert image.shape[:2] == panel_grid_size(3, 4)  # 11 goals: 3 rows of 4
+    # The empty twelfth panel is blank: its centre is the figure background.
+    height, width = image.shape[:2]
+    centre = image[height - height // 6, width - width // 8, :3]
+    assert (centre == 255).all()

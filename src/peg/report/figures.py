@@ -286,6 +286,30 @@ def plot_final_states(
     return _save(fig, out)
 
 
+def goal_strip_figure(env: GoalEnv, out: Path, columns: int = 8) -> Path:
+    """The environment's evaluation goals as images, in order (`columns` per row)."""
+    goals = env.eval_goals()
+    rows = -(-len(goals) // columns)
+    fig, axes = _grid_figure(rows, columns, f"{len(goals)} evaluation goals")
+    for i, ax in enumerate(axes.flat):
+        if i < len(goals):
+            ax.imshow(goal_image(env, goals[i]), interpolation="nearest")
+            # The label sits inside the panel: between rows there is no room for a title.
+            ax.text(
+                0.03,
+                0.97,
+                str(i),
+                transform=ax.transAxes,
+                va="top",
+                fontsize=7,
+                color="white",
+                bbox={"facecolor": "black", "alpha": 0.6, "pad": 1},
+            )
+        else:
+            ax.set_axis_off()
+    return _save(fig, out)
+
+
 def final_states_figure(
     env: GoalEnv, goals: np.ndarray, episodes: Sequence[dict[str, np.ndarray]], out: Path
 ) -> Path:
