@@ -11,8 +11,9 @@ are owed for `--steps` env steps; that part is timed (wall and process CPU secon
 - **naive**: what a direct port does: float32, the ensemble heads evaluated one after another in a
   Python loop, one environment (one policy call per env step).
 
-With one thread (`OMP_NUM_THREADS=1`), CPU seconds per env step do not depend on what else runs
-on the machine; wall-clock is reported beside them.
+With one thread (`OMP_NUM_THREADS=1`), CPU seconds per env step are less inflated than
+wall-clock by what else runs on the machine (not immune: see docs/results/speed.md); wall-clock
+is reported beside them.
 """
 
 from __future__ import annotations

@@ -99,7 +99,7 @@ def bench_update(cfg: Config, warmup: int = 1, repeats: int = 5) -> dict[str, An
         "batches_per_update": batches,
         "sec_per_update": sec,
         "sec_per_update_all": times,
-        # CPU seconds of this process: with one thread, robust to other jobs on the machine.
+        # CPU seconds of this process: with one thread, less inflated by other jobs than wall time.
         "cpu_sec_per_update": statistics.median(cpu_times),
         "compile": cfg.compile,
         "flops": flops,
