@@ -195,7 +195,7 @@ class Config:
     """auto = bf16 autocast where the hardware supports it, float32 otherwise."""
     compile: bool = False
     """torch.compile the networks (MLPs, GRU cell, ensemble); a function that fails to compile
-    runs eagerly. Off by default: on the 2-core CPU it made the `cpu` update slower
+    runs eagerly. Off by default: on the 2-core CPU it gave no gain for the `cpu` update
     (docs/results/speed.md); meant for GPUs."""
     envs: int = 1
     """Environments collected in parallel (batched policy inference)."""
