@@ -20,20 +20,19 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
+from peg.envs.pointmaze import MAZE_SIZE, cell_of
 from peg.report.figures import episode_files, read_episode_file
-
-CELLS = 10  # Point Maze: 10 x 10 unit cells centred on integers 0..9
 
 
 def coverage_curve(run: Path) -> tuple[np.ndarray, np.ndarray]:
     """(env steps, fraction of cells visited so far) after each stored episode, in order."""
-    seen = np.zeros((CELLS, CELLS), bool)
+    seen = np.zeros((MAZE_SIZE, MAZE_SIZE), bool)
     steps, covered, total = [], [], 0
     for _, path in episode_files(run / "replay"):
         ep = read_episode_file(path)
         if ep is None:
             continue
-        cells = np.clip(np.rint(ep["state"][:, :2]).astype(int), 0, CELLS - 1)
+        cells = cell_of(ep["state"][:, :2])
         seen[cells[:, 0], cells[:, 1]] = True
         total += len(ep["action"]) - 1
         steps.append(total)
