@@ -90,10 +90,14 @@ class GoalEnv(gym.Env):
 
     def checked_state(self, state: np.ndarray) -> np.ndarray:
         """A finite float64 state vector of the goal space's shape (for `render_state`)."""
-        array = np.asarray(state, dtype=np.float64)
+        return self._goal_space_vector(state, "state", np.float64)
+
+    def _goal_space_vector(self, value: np.ndarray, name: str, dtype: type) -> np.ndarray:
+        """`value` as a `dtype` array, checked to be finite and of the goal space's shape."""
+        array = np.asarray(value, dtype=dtype)
         shape = np.shape(self.goal_low)
         if array.shape != shape or not np.isfinite(array).all():
-            raise ValueError(f"state must be a finite vector of shape {shape}, got {state!r}")
+            raise ValueError(f"{name} must be a finite vector of shape {shape}, got {array!r}")
         return array
 
     def state_to_goal(self, state: np.ndarray) -> np.ndarray:
@@ -112,7 +116,8 @@ class GoalEnv(gym.Env):
         """Check the action's shape, advance the simulator (`_advance`) and count the step;
         reward 1 on success, never terminated, truncated after `episode_length` steps.
 
-        Subclasses using it keep `_steps`, `state`, `_info(state)` and `_observation(state)`."""
+        Subclasses using it keep `_steps` and `state`, and may override `_info(state)` and
+        `_observation(state)`."""
         action = np.asarray(action, dtype=np.float64)
         shape = self.action_space.shape
         if action.shape != shape:
@@ -123,6 +128,14 @@ class GoalEnv(gym.Env):
         info = self._info(state)
         reward = 1.0 if info["success"] else 0.0
         return self._observation(state), reward, False, self._steps >= self.episode_length, info
+
+    def _observation(self, state: np.ndarray) -> dict[str, np.ndarray]:
+        """The observation dict of a state env (pixel envs override it with their image)."""
+        return {"state": state.copy(), "goal": self._goal_obs.copy()}
+
+    def _info(self, state: np.ndarray) -> dict[str, Any]:
+        """The info dict `step` and `set_goal` return: the state and the success rule."""
+        return {"state": state, "success": self.success(state, self._goal)}
 
     def _advance(self, action: np.ndarray) -> None:
         """Move the simulator by one agent step (float64 action of the action space's shape)."""
@@ -138,8 +151,5 @@ class GoalEnv(gym.Env):
 
     def checked_goal(self, goal: np.ndarray) -> np.ndarray:
         """A goal-space vector validated for shape and finiteness, clipped to the goal bounds."""
-        goal = np.asarray(goal, dtype=np.float32)
-        shape = np.shape(self.goal_low)
-        if goal.shape != shape or not np.isfinite(goal).all():
-            raise ValueError(f"goal must be a finite vector of shape {shape}, got {goal!r}")
+        goal = self._goal_space_vector(goal, "goal", np.float32)
         return np.clip(goal, self.goal_low, self.goal_high).astype(np.float32)

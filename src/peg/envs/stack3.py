@@ -373,6 +373,3 @@ class Stack3Env(GoalEnv):
     def _observation(self, state: np.ndarray) -> dict[str, np.ndarray]:
         view = self.render_frame() if self.pixel else state.copy()
         return {self.obs_key: view, "goal": self._goal_obs.copy()}
-
-    def _info(self, state: np.ndarray) -> dict[str, Any]:
-        return {"state": state, "success": self.success(state, self._goal)}

@@ -90,6 +90,7 @@ class WalkerEnv(GoalEnv):
         self.observation_space = spaces.Dict({"state": view, "goal": view})
         self.action_space = spaces.Box(-1.0, 1.0, (6,), np.float32)
         self._goal = eval_goals()[0]
+        self._goal_obs = self._goal.copy()
         self._steps = 0
 
     def eval_goals(self) -> np.ndarray:
@@ -155,9 +156,3 @@ class WalkerEnv(GoalEnv):
     def close(self) -> None:
         self._renderer.close()
         self._state_renderer.close()
-
-    def _observation(self, state: np.ndarray) -> dict[str, np.ndarray]:
-        return {"state": state.copy(), "goal": self._goal.copy()}
-
-    def _info(self, state: np.ndarray) -> dict[str, Any]:
-        return {"state": state, "success": self.success(state, self._goal)}
