@@ -2,7 +2,10 @@
 achiever gets to each evaluation goal (L2), and the lenient same-cell success beside the strict
 0.15 rule.
 
-Run: .venv/bin/python benchmarks/eval_distances.py RUN_DIR [--episodes N]
+Run: .venv/bin/python benchmarks/eval_distances.py RUN_DIR [--episodes N] [--rings]
+
+``--rings`` measures the achiever's reach instead: every cell centre as a goal, grouped by its
+maze (BFS) distance in cells from the start cell, one JSON line per distance.
 """
 
 from __future__ import annotations
@@ -13,19 +16,16 @@ from pathlib import Path
 
 import numpy as np
 
-from peg.envs.pointmaze import cell_of
+from peg.agent import Agent
+from peg.config import Config
+from peg.envs.pointmaze import START_CELL, bfs_distances, cell_of, load_layout
 from peg.envs.registry import make_env
 from peg.run.evaluate import goal_episodes, load_run
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser()
-    parser.add_argument("logdir", type=Path)
-    parser.add_argument("--episodes", type=int, default=1, help="episodes per goal")
-    ns = parser.parse_args()
-    cfg, agent, state = load_run(ns.logdir)
-    envs = [make_env(cfg.env) for _ in range(11)]
-    goals = np.repeat(envs[0].eval_goals(), ns.episodes, axis=0)
+def goal_diagnostics(cfg: Config, agent: Agent, goals: np.ndarray) -> dict[str, object]:
+    """Deterministic achiever episodes toward `goals` (N, 2): closest approach and success rates."""
+    envs = [make_env(cfg.env) for _ in range(len(goals))]
     episodes = goal_episodes(envs, agent, goals, np.random.default_rng(0))
     closest = [
         float(np.linalg.norm(ep["state"] - g, axis=1).min())
@@ -35,17 +35,31 @@ def main() -> None:
         bool((cell_of(ep["state"]) == cell_of(g[None])).all(1).any())
         for ep, g in zip(episodes, goals, strict=True)
     ]
-    print(
-        json.dumps(
-            {
-                "env_steps": int(state["counters"]["env_steps"]),
-                "closest_per_goal": [round(d, 3) for d in closest],
-                "success_strict_mean": float(np.mean([d < 0.15 for d in closest])),
-                "success_same_cell_mean": float(np.mean(same_cell)),
-                "within_1_mean": float(np.mean([d < 1.0 for d in closest])),
-            }
-        )
-    )
+    return {
+        "closest_per_goal": [round(d, 3) for d in closest],
+        "success_strict_mean": float(np.mean([d < 0.15 for d in closest])),
+        "success_same_cell_mean": float(np.mean(same_cell)),
+        "within_1_mean": float(np.mean([d < 1.0 for d in closest])),
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("logdir", type=Path)
+    parser.add_argument("--episodes", type=int, default=1, help="episodes per goal")
+    parser.add_argument("--rings", action="store_true", help="every cell, by distance from start")
+    ns = parser.parse_args()
+    cfg, agent, state = load_run(ns.logdir)
+    steps = int(state["counters"]["env_steps"])
+    if not ns.rings:
+        goals = np.repeat(make_env(cfg.env).eval_goals(), ns.episodes, axis=0)
+        print(json.dumps({"env_steps": steps, **goal_diagnostics(cfg, agent, goals)}))
+        return
+    dist = bfs_distances(load_layout(), START_CELL)
+    for d in range(int(dist.max()) + 1):
+        cells = np.repeat(np.argwhere(dist == d).astype(np.float32), ns.episodes, axis=0)
+        row = {"env_steps": steps, "cells_from_start": d, "goals": len(cells)}
+        print(json.dumps({**row, **goal_diagnostics(cfg, agent, cells)}))
 
 
 if __name__ == "__main__":

@@ -6,7 +6,10 @@ Imagines 15-step rollouts (the behaviour horizon) from the posterior states of o
 replay batch with four action rules (the explorer's policy sampled and its mode, uniform random
 actions, zero actions) and prints, per rule, the mean intrinsic reward per step (ensemble
 disagreement) and the decoded positions' net displacement and path length. A policy that
-barely beats random or standing still means the objective is flat. Reads the run directory only.
+barely beats random or standing still means the objective is flat. Then one line on the world
+model on the same batch: the decoder's position error from the posterior and from the one-step
+prior, the KL per stochastic dimension (how many dimensions carry information), and the mean
+disagreement on those dimensions against the rest. Reads the run directory only.
 """
 
 from __future__ import annotations
@@ -18,6 +21,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from peg.agent import Agent
+from peg.models.rssm import State, kl_normal
 from peg.replay import Replay
 from peg.report.figures import episode_files, read_episode_file
 from peg.run.evaluate import load_run
@@ -63,6 +68,44 @@ def main() -> None:
                 "path": round((pos[1:] - pos[:-1]).norm(dim=-1).sum(0).mean().item(), 2),
             }
             print(json.dumps(row))
+        print(json.dumps(world_model_row(agent, batch)))
+
+
+def world_model_row(agent: Agent, batch: dict[str, torch.Tensor]) -> dict[str, object]:
+    """Position precision of the latent and where the ensemble's disagreement lives."""
+    wm = agent.wm
+    embed = wm.encode(batch["obs"])
+    start = wm.rssm.initial(batch["obs"].shape[0], agent.device)
+    post, prior = wm.rssm.observe(embed, batch["action"], batch["is_first"], start)
+    kl = kl_normal(
+        post.mean.unsqueeze(-1),
+        post.std.unsqueeze(-1),
+        prior.mean.unsqueeze(-1),
+        prior.std.unsqueeze(-1),
+    )  # per dimension: sum over a trailing axis of 1
+    kl_per_dim = kl.reshape(-1, kl.shape[-1]).mean(0).float()
+    informative = kl_per_dim > 0.1
+    target = batch["obs"].float()[..., :2]
+
+    def position_error(states: State) -> torch.Tensor:
+        return (wm.decoder(states.feat()).float()[..., :2] - target).norm(dim=-1)
+
+    feat = post.feat()
+    inputs = torch.cat([feat[:, :-1], batch["action"][:, 1:]], -1)
+    preds = agent.explorer.disagreement.heads(inputs.reshape(-1, inputs.shape[-1])).float()
+    spread = preds.std(0).mean(0)
+    post_err, prior_err = position_error(post), position_error(prior)
+    return {
+        "world_model": "posterior and one-step prior on the batch",
+        "position_error_posterior_mean": round(post_err.mean().item(), 3),
+        "position_error_posterior_median": round(post_err.median().item(), 3),
+        "position_error_prior_mean": round(prior_err.mean().item(), 3),
+        "kl_total": round(kl_per_dim.sum().item(), 3),
+        "kl_per_dim_sorted": [round(v, 3) for v in kl_per_dim.sort(descending=True)[0].tolist()],
+        "informative_dims (kl > 0.1)": int(informative.sum()),
+        "disagreement_informative_dims": round(spread[informative].mean().item(), 4),
+        "disagreement_other_dims": round(spread[~informative].mean().item(), 4),
+    }
 
 
 if __name__ == "__main__":

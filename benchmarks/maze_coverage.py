@@ -1,17 +1,20 @@
 """Point Maze exploration coverage of run directories, from their replay files.
 
-    python benchmarks/maze_coverage.py OUT.png LABEL=RUN_DIR... [--json OUT.json]
+    python benchmarks/maze_coverage.py OUT.png LABEL=RUN_DIR... [--json OUT.json] [--random STEPS]
 
 Coverage after n env steps = the fraction of the maze's 100 cells that some replay state of the
 first n steps lies in (prefill included). Runs with the same LABEL prefix before ``-s`` (e.g.
-``peg-s0``, ``peg-s1``) are drawn in one colour. Prints one JSON object per run: its env steps,
-final coverage and coverage at the `--at` steps.
+``peg-s0``, ``peg-s1``) are drawn in one colour. ``--random STEPS`` adds the baseline of
+uniformly random actions for STEPS env steps (the prefill's episodes, from reset, no agent): an
+agent whose curve lies on it explores no better than chance. Prints one JSON object per run: its
+env steps, final coverage and coverage at the `--at` steps.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 
 import matplotlib
@@ -20,18 +23,23 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
+from peg.bench import random_replay
 from peg.envs.pointmaze import MAZE_SIZE, cell_of
 from peg.report.figures import episode_files, read_episode_file
 
 
-def coverage_curve(run: Path) -> tuple[np.ndarray, np.ndarray]:
-    """(env steps, fraction of cells visited so far) after each stored episode, in order."""
+def run_episodes(run: Path) -> Iterator[dict[str, np.ndarray]]:
+    """A run's readable replay episodes, oldest first."""
+    for _, path in episode_files(run / "replay"):
+        if (ep := read_episode_file(path)) is not None:
+            yield ep
+
+
+def coverage_curve(episodes: Iterable[dict[str, np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
+    """(env steps, fraction of cells visited so far) after each episode, in order."""
     seen = np.zeros((MAZE_SIZE, MAZE_SIZE), bool)
     steps, covered, total = [], [], 0
-    for _, path in episode_files(run / "replay"):
-        ep = read_episode_file(path)
-        if ep is None:
-            continue
+    for ep in episodes:
         cells = cell_of(ep["state"][:, :2])
         seen[cells[:, 0], cells[:, 1]] = True
         total += len(ep["action"]) - 1
@@ -46,13 +54,17 @@ def main() -> None:
     parser.add_argument("runs", nargs="+", help="LABEL=RUN_DIR")
     parser.add_argument("--at", type=int, nargs="*", default=[5000, 10000, 15000, 20000])
     parser.add_argument("--json", type=Path, default=None)
+    parser.add_argument("--random", type=int, default=0, metavar="STEPS")
     ns = parser.parse_args()
     rows = []
     fig, ax = plt.subplots(figsize=(6, 3.6))
     colours: dict[str, str] = {}
-    for item in ns.runs:
-        label, run = item.split("=", 1)
-        steps, cov = coverage_curve(Path(run))
+    pairs = (item.split("=", 1) for item in ns.runs)
+    sources = [(label, run_episodes(Path(run))) for label, run in pairs]
+    if ns.random:
+        sources.append(("random actions", random_replay("pointmaze", ns.random).episodes()))
+    for label, episodes in sources:
+        steps, cov = coverage_curve(episodes)
         group = label.split("-s")[0]
         colour = colours.setdefault(group, f"C{len(colours)}")
         ax.plot(
