@@ -15,6 +15,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import torch
 
 from peg.agent import Agent
 from peg.config import Config
@@ -50,6 +51,7 @@ def main() -> None:
     parser.add_argument("--rings", action="store_true", help="every cell, by distance from start")
     ns = parser.parse_args()
     cfg, agent, state = load_run(ns.logdir)
+    torch.manual_seed(0)  # the posterior is sampled while acting
     steps = int(state["counters"]["env_steps"])
     if not ns.rings:
         goals = np.repeat(make_env(cfg.env).eval_goals(), ns.episodes, axis=0)

@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from peg.run.logger import read_metrics
@@ -89,6 +90,31 @@ def test_eval_command_prints_json(trained_run):
     result = json.loads(out.stdout)
     assert set(result) >= {"success_mean", "success_per_goal", "env_steps"}
     assert len(result["success_per_goal"]) == 11
+
+
+@pytest.mark.slow
+def test_eval_is_reproducible_whatever_the_global_rng(trained_run, monkeypatch):
+    """The posterior is sampled while acting: `peg eval --seed S` must fix those samples too."""
+    import torch
+
+    from peg.run import evaluate
+
+    logdir, _ = trained_run
+    recorded = []
+
+    def recording(*args, **kwargs):
+        episodes = goal_episodes(*args, **kwargs)
+        recorded.append(np.concatenate([ep["state"] for ep in episodes]))
+        return episodes
+
+    goal_episodes = evaluate.goal_episodes
+    monkeypatch.setattr(evaluate, "goal_episodes", recording)
+    results = []
+    for other_seed in (1, 2):
+        torch.manual_seed(other_seed)
+        results.append(evaluate.evaluate_run(logdir, episodes=1, seed=0))
+    assert results[0] == results[1]
+    np.testing.assert_array_equal(recorded[0], recorded[1])
 
 
 def test_envs_lists_every_environment():

@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
 
 from peg.agent import Agent, obs_spec
 from peg.config import Config
@@ -82,10 +83,14 @@ def load_run(logdir: Path) -> tuple[Config, Agent, dict[str, Any]]:
 
 
 def evaluate_run(logdir: Path, episodes: int | None = None, seed: int = 0) -> dict[str, object]:
-    """Evaluate the latest checkpoint of a run directory without changing the directory."""
+    """Evaluate the latest checkpoint of a run directory without changing the directory.
+
+    `seed` fixes the episodes' starts and the latent's samples (the posterior is sampled while
+    acting), so the same call gives the same result."""
     from peg.envs.registry import make_env
 
     cfg, agent, state = load_run(logdir)
+    torch.manual_seed(seed)
     envs = [make_env(cfg.env) for _ in range(len(make_env(cfg.env).eval_goals()))]
     result = evaluate(envs, agent, episodes or cfg.eval_episodes, np.random.default_rng(seed))
     return {**result, "env_steps": int(state["counters"]["env_steps"])}
