@@ -24,7 +24,7 @@ import torch
 from peg.agent import Agent
 from peg.models.rssm import State, kl_normal
 from peg.replay import Replay
-from peg.report.figures import episode_files, read_episode_file
+from peg.report.figures import iter_episodes
 from peg.run.evaluate import load_run
 from peg.run.trainer import to_batch
 
@@ -37,9 +37,8 @@ def main() -> None:
     cfg, agent, _ = load_run(ns.run)
     torch.manual_seed(ns.seed)
     replay = Replay(cfg.replay_capacity)  # in memory: the run's files are only read
-    for _, path in episode_files(ns.run / "replay"):
-        if (episode := read_episode_file(path)) is not None:
-            replay.add(episode)
+    for episode in iter_episodes(ns.run / "replay"):
+        replay.add(episode)
     sample = replay.sample(16, 50, rng=np.random.default_rng(ns.seed))
     batch = to_batch(sample, agent.wm.spec.kind, agent.device)
     explorer, rssm = agent.explorer, agent.wm.rssm

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from peg.envs.registry import make_env
-from peg.report.figures import episode_files, read_episode_file
+from peg.report.figures import iter_episodes
 
 
 def main() -> None:
@@ -26,7 +26,7 @@ def main() -> None:
     parser.add_argument("--bins", type=int, default=4)
     ns = parser.parse_args()
     goals = make_env("mario").eval_goals()  # rows (x, y, world, stage)
-    episodes = [ep for _, p in episode_files(ns.run / "replay") if (ep := read_episode_file(p))]
+    episodes = list(iter_episodes(ns.run / "replay"))
     steps = np.cumsum([len(ep["action"]) - 1 for ep in episodes])
     for block in np.array_split(np.arange(len(episodes)), ns.bins):
         states = [episodes[i]["state"] for i in block]

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable
 from pathlib import Path
 
 import matplotlib
@@ -25,14 +25,7 @@ import numpy as np
 
 from peg.bench import random_replay
 from peg.envs.pointmaze import MAZE_SIZE, cell_of
-from peg.report.figures import episode_files, read_episode_file
-
-
-def run_episodes(run: Path) -> Iterator[dict[str, np.ndarray]]:
-    """A run's readable replay episodes, oldest first."""
-    for _, path in episode_files(run / "replay"):
-        if (ep := read_episode_file(path)) is not None:
-            yield ep
+from peg.report.figures import iter_episodes
 
 
 def coverage_curve(episodes: Iterable[dict[str, np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
@@ -60,7 +53,7 @@ def main() -> None:
     fig, ax = plt.subplots(figsize=(6, 3.6))
     colours: dict[str, str] = {}
     pairs = (item.split("=", 1) for item in ns.runs)
-    sources = [(label, run_episodes(Path(run))) for label, run in pairs]
+    sources = [(label, iter_episodes(Path(run) / "replay")) for label, run in pairs]
     if ns.random:
         sources.append(("random actions", random_replay("pointmaze", ns.random).episodes()))
     for label, episodes in sources:

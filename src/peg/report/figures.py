@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 import re
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -109,6 +109,14 @@ def read_episode_file(path: Path) -> dict[str, np.ndarray] | None:
             return {k: f[k] for k in f.files}
     except Exception:
         return None
+
+
+def iter_episodes(replay_dir: Path) -> Iterator[dict[str, np.ndarray]]:
+    """Every readable episode file of a replay directory, oldest first, read one at a time
+    without touching the directory."""
+    for _, path in episode_files(replay_dir):
+        if (ep := read_episode_file(path)) is not None:
+            yield ep
 
 
 def read_episodes(replay_dir: Path, last: int = 1) -> list[dict[str, np.ndarray]]:
