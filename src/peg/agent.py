@@ -71,15 +71,18 @@ class Agent(nn.Module):
         start = post.map(lambda x: x.reshape(-1, x.shape[-1]))
         flat_embed = embed.detach().reshape(-1, embed.shape[-1])
         count = flat_embed.shape[0]
+        # Which replay sequence each start comes from (D's negatives pair different ones).
+        sequence = torch.arange(embed.shape[0], device=flat_embed.device)
+        sequence = sequence.repeat_interleave(embed.shape[1])
         # Training goals: embeddings of other states of the same batch, shuffled.
         goals = flat_embed[torch.randperm(count, device=flat_embed.device)]
         starts = self.cfg.behavior.imagine_starts
         if 0 < starts < count:
             keep = torch.randperm(count, device=flat_embed.device)[:starts]
-            start, goals = start.map(lambda x: x[keep]), goals[keep]
+            start, goals, sequence = start.map(lambda x: x[keep]), goals[keep], sequence[keep]
         with self.autocast():
             metrics = dict(wm_metrics)
-            metrics.update(self.achiever.train_step(self.wm, start, goals))
+            metrics.update(self.achiever.train_step(self.wm, start, goals, sequence))
             feat = post.feat()
             metrics.update(
                 self.explorer.disagreement.update(

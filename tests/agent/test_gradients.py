@@ -67,3 +67,16 @@ def test_full_update_changes_every_part(agent, batch):
     ):
         assert any(n.startswith(prefix) for n in changed), prefix
     assert not any(n.startswith(("achiever.ac.slow", "explorer.ac.slow")) for n in changed)
+
+
+def test_actor_sees_imagined_states_through_a_stop_gradient(agent, batch):
+    _, post, metrics = agent.wm.loss(batch)
+    start = post.detach().map(lambda x: x.reshape(-1, x.shape[-1]).requires_grad_(True))
+    goal = metrics["_embed"].detach().reshape(-1, agent.wm.embed_dim)
+    states, _, entropy = agent.achiever.ac.imagine(agent.wm.rssm, start, goal, 3)
+    # The entropy depends on the states only through the actor's inputs: no gradient reaches
+    # the start state (Dreamer's stop-gradient), while the states themselves stay differentiable.
+    entropy.sum().backward(retain_graph=True)
+    assert start.deter.grad is None and start.stoch.grad is None
+    states.deter[-1].sum().backward()
+    assert start.deter.grad is not None and start.deter.grad.abs().sum() > 0

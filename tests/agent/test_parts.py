@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import math
 
 import numpy as np
@@ -16,27 +17,53 @@ from peg.models.nets import EnsembleMLP, TruncatedNormal
 def test_temporal_distance_labels_on_a_hand_made_rollout():
     cfg = BehaviorConfig(units=8, layers=1, horizon=15, td_positives=4000, td_negative_factor=0.5)
     td = TemporalDistance(embed_dim=1, cfg=cfg)
-    cur_t, cur_b, goal_t, goal_b, labels = td.pairs(length=16, rollouts=3)
-    n_pos = cfg.td_positives
+    # Six rollouts started from three replay sequences (two each).
+    sequence = torch.tensor([0, 0, 1, 1, 2, 2])
+    pos, neg = td.pairs(length=16, sequence=sequence)
     # Positives: same rollout, goal not before the current state, label (j - i) / 15.
-    assert torch.equal(cur_b[:n_pos], goal_b[:n_pos])
-    assert (goal_t[:n_pos] >= cur_t[:n_pos]).all()
-    assert torch.allclose(labels[:n_pos], (goal_t[:n_pos] - cur_t[:n_pos]).float() / 15)
-    assert labels[:n_pos].max() <= 1.0
-    # Negatives: different rollouts, label 16 / 15.
-    assert len(labels) == n_pos + 2000
-    assert (cur_b[n_pos:] != goal_b[n_pos:]).all()
-    assert torch.allclose(labels[n_pos:], torch.full((2000,), 16 / 15))
+    assert torch.equal(pos.cur_b, pos.goal_b)
+    assert (pos.goal_t >= pos.cur_t).all()
+    assert torch.allclose(pos.labels, (pos.goal_t - pos.cur_t).float() / 15)
+    assert pos.labels.max() <= 1.0
+    # Uniform over the 136 pairs i <= j: 16 of them have gap 0 (the old min/max draw gave 1/16).
+    assert abs(float((pos.labels == 0).float().mean()) - 16 / 136) < 0.03
+    # Negatives: rollouts of different replay sequences, label 16 / 15.
+    assert len(neg.labels) == 2000
+    assert (sequence[neg.cur_b] != sequence[neg.goal_b]).all()
+    assert set(neg.goal_b.tolist()) == set(range(6))
+    assert torch.allclose(neg.labels, torch.full((2000,), 16 / 15))
     # A rollout whose embedding is its time index: D can fit the labels exactly in principle.
-    embeds = torch.arange(16.0).view(16, 1, 1).expand(16, 3, 1)
-    x = embeds[cur_t, cur_b]
-    g = embeds[goal_t, goal_b]
-    assert torch.allclose((g - x).squeeze(-1)[:n_pos] / 15, labels[:n_pos])
+    embeds = torch.arange(16.0).view(16, 1, 1).expand(16, 6, 1)
+    x, g = embeds[pos.cur_t, pos.cur_b], embeds[pos.goal_t, pos.goal_b]
+    assert torch.allclose((g - x).squeeze(-1) / 15, pos.labels)
 
 
-def test_no_negatives_for_point_maze_factor_zero():
+def test_no_negatives_for_factor_zero_or_a_single_sequence():
     td = TemporalDistance(4, BehaviorConfig(units=8, layers=1, td_negative_factor=0.0))
-    assert len(td.pairs(16, 5)[-1]) == 256
+    pos, neg = td.pairs(16, torch.arange(5))
+    assert len(pos.labels) == 256 and neg is None
+    td = TemporalDistance(4, BehaviorConfig(units=8, layers=1, td_negative_factor=0.1))
+    assert td.pairs(16, torch.zeros(5, dtype=torch.long))[1] is None
+    assert len(td.pairs(16, torch.arange(5))[1].labels) == 25
+
+
+def test_temporal_distance_loss_weighs_negatives_as_much_as_positives():
+    cfg = BehaviorConfig(units=8, layers=1, horizon=15, td_positives=256, td_negative_factor=0.1)
+    td = TemporalDistance(embed_dim=2, cfg=cfg)
+    before = copy.deepcopy(td)
+    embeds, sequence = torch.randn(16, 4, 2), torch.arange(4)
+    torch.manual_seed(3)
+    loss = float(td.update(embeds, sequence)["td/loss"])
+    torch.manual_seed(3)  # the same pairs, scored by D as it was before its step
+    pos, neg = before.pairs(16, sequence)
+    with torch.no_grad():
+        err = [
+            (before(embeds[p.cur_t, p.cur_b], embeds[p.goal_t, p.goal_b]) - p.labels).pow(2)
+            for p in (pos, neg)
+        ]
+    # Each term is its own mean (the original), not one mean over 281 pairs.
+    assert math.isclose(loss, float(err[0].mean() + err[1].mean()), rel_tol=1e-5)
+    assert not math.isclose(loss, float(torch.cat(err).mean()), rel_tol=1e-3)
 
 
 def test_lambda_returns_known_answer():

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import torch
 from torch import nn
 
@@ -10,6 +12,19 @@ from peg.config import BehaviorConfig
 from peg.models.nets import mlp
 from peg.models.rssm import State
 from peg.models.world_model import WorldModel
+
+
+class Pairs(NamedTuple):
+    """Index pairs into imagined rollouts (time, rollout) and their distance labels."""
+
+    cur_t: torch.Tensor
+    cur_b: torch.Tensor
+    goal_t: torch.Tensor
+    goal_b: torch.Tensor
+    labels: torch.Tensor
+
+    def to(self, device: torch.device) -> Pairs:
+        return Pairs(*(x.to(device) for x in self))
 
 
 class TemporalDistance(nn.Module):
@@ -29,41 +44,54 @@ class TemporalDistance(nn.Module):
         return self(x, goal) * self.cfg.horizon
 
     def pairs(
-        self, length: int, rollouts: int, generator: torch.Generator | None = None
-    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Training pairs over `rollouts` imagined rollouts of `length` states.
+        self, length: int, sequence: torch.Tensor, generator: torch.Generator | None = None
+    ) -> tuple[Pairs, Pairs | None]:
+        """Training pairs over imagined rollouts of `length` states; `sequence` (N,) names the
+        replay sequence each rollout started from.
 
-        Positives: (i, b) -> (j, b) with i <= j, labelled (j - i) / horizon. Negatives: states
-        of different rollouts, labelled length / horizon.
-        Returns (cur_t, cur_b, goal_t, goal_b, labels).
+        Positives: (i, b) -> (j, b), drawn uniformly from the pairs i <= j of one rollout,
+        labelled (j - i) / horizon. Negatives: states of rollouts started from different replay
+        sequences, labelled length / horizon; None when the factor is 0 or all rollouts share
+        one sequence.
         """
         cfg = self.cfg
         dev = self.net[0].weight.device
-        n_pos = cfg.td_positives
-        i = torch.randint(0, length, (n_pos,), generator=generator)
-        j = torch.randint(0, length, (n_pos,), generator=generator)
-        i, j = torch.minimum(i, j), torch.maximum(i, j)
-        b = torch.randint(0, rollouts, (n_pos,), generator=generator)
-        labels = (j - i).float() / cfg.horizon
-        cur_t, cur_b, goal_t, goal_b = [i], [b], [j], [b]
-        n_neg = int(cfg.td_negative_factor * n_pos)
-        if n_neg > 0 and rollouts > 1:
-            b1 = torch.randint(0, rollouts, (n_neg,), generator=generator)
-            b2 = (b1 + torch.randint(1, rollouts, (n_neg,), generator=generator)) % rollouts
-            cur_t.append(torch.randint(0, length, (n_neg,), generator=generator))
-            goal_t.append(torch.randint(0, length, (n_neg,), generator=generator))
-            cur_b.append(b1)
-            goal_b.append(b2)
-            labels = torch.cat([labels, torch.full((n_neg,), length / cfg.horizon)])
-        indices = (torch.cat(x).to(dev) for x in (cur_t, cur_b, goal_t, goal_b))
-        return (*indices, labels.to(dev))
+        sequence = sequence.cpu()
+        rollouts = sequence.shape[0]
+        grid = torch.triu_indices(length, length)  # every (i, j) with i <= j
+        pick = torch.randint(0, grid.shape[1], (cfg.td_positives,), generator=generator)
+        i, j = grid[0, pick], grid[1, pick]
+        b = torch.randint(0, rollouts, (cfg.td_positives,), generator=generator)
+        positives = Pairs(i, b, j, b, (j - i).float() / cfg.horizon).to(dev)
 
-    def update(self, embeds: torch.Tensor) -> dict[str, torch.Tensor]:
-        """Regression step on embed-head outputs of imagined rollouts, shape (length, N, E)."""
+        n_neg = int(cfg.td_negative_factor * cfg.td_positives)
+        order = torch.argsort(sequence, stable=True)
+        ids, counts = torch.unique_consecutive(sequence[order], return_counts=True)
+        if n_neg == 0 or len(ids) < 2:
+            return positives, None
+        # The r-th rollout outside b1's sequence: rollouts sorted by sequence, b1's block skipped.
+        b1 = torch.randint(0, rollouts, (n_neg,), generator=generator)
+        block_start = torch.cumsum(counts, 0) - counts
+        block = torch.searchsorted(ids, sequence[b1])
+        others = rollouts - counts[block]
+        r = (torch.rand(n_neg, generator=generator) * others).long()
+        r = torch.where(r < block_start[block], r, r + counts[block])
+        b2 = order[r]
+        labels = torch.full((n_neg,), length / cfg.horizon)
+        t1 = torch.randint(0, length, (n_neg,), generator=generator)
+        t2 = torch.randint(0, length, (n_neg,), generator=generator)
+        return positives, Pairs(t1, b1, t2, b2, labels).to(dev)
+
+    def update(self, embeds: torch.Tensor, sequence: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Regression step on embed-head outputs of imagined rollouts, shape (length, N, E),
+        started from the replay sequences `sequence` (N,). Positives and negatives are averaged
+        separately and added, as in the original."""
         embeds = embeds.detach()
-        cur_t, cur_b, goal_t, goal_b, labels = self.pairs(embeds.shape[0], embeds.shape[1])
-        pred = self(embeds[cur_t, cur_b], embeds[goal_t, goal_b])
-        loss = (pred - labels).pow(2).mean()
+        loss = torch.zeros((), device=embeds.device)
+        for pairs in self.pairs(embeds.shape[0], sequence):
+            if pairs is not None:
+                pred = self(embeds[pairs.cur_t, pairs.cur_b], embeds[pairs.goal_t, pairs.goal_b])
+                loss = loss + (pred - pairs.labels).pow(2).mean()
         applied = optimizer_step(loss, self.opt, self.net.parameters(), self.cfg.grad_clip)
         return {"td/loss": loss.detach(), "td/skipped": float(not applied)}
 
@@ -84,8 +112,10 @@ class Achiever(nn.Module):
         return -self.distance(wm.embed_head(feats), goal)
 
     def train_step(
-        self, wm: WorldModel, start: State, goal_embed: torch.Tensor
+        self, wm: WorldModel, start: State, goal_embed: torch.Tensor, sequence: torch.Tensor
     ) -> dict[str, torch.Tensor]:
+        """One actor-critic step toward `goal_embed` (N, E) from `start` (N,) and one step of D;
+        `sequence` (N,) names the replay sequence of each start (D's negatives)."""
         goal_embed = goal_embed.detach()
         states, _, entropy = self.ac.imagine(wm.rssm, start, goal_embed, self.cfg.horizon)
         with frozen(wm, self.distance):
@@ -96,5 +126,5 @@ class Achiever(nn.Module):
         }
         with torch.no_grad():
             embeds = wm.embed_head(states.feat().detach())
-        metrics.update(self.distance.update(embeds))
+        metrics.update(self.distance.update(embeds, sequence))
         return metrics

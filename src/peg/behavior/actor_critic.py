@@ -95,11 +95,14 @@ class ActorCritic(nn.Module):
         self, rssm: RSSM, start: State, cond: torch.Tensor | None, horizon: int
     ) -> tuple[State, torch.Tensor, torch.Tensor]:
         """Roll the actor forward in the (frozen) dynamics; returns states (H+1, N),
-        actions (H, N, A) and the actor's entropy at each step (H, N)."""
+        actions (H, N, A) and the actor's entropy at each step (H, N).
+
+        The actor sees each state through a stop-gradient, as in Dreamer: the return's gradient
+        reaches the actor through its actions and the dynamics, not through its own inputs."""
         entropies = []
 
         def policy(feat: torch.Tensor) -> torch.Tensor:
-            d = self.dist(feat, cond)
+            d = self.dist(feat.detach(), cond)
             entropies.append(d.entropy().sum(-1))
             return d.rsample()
 

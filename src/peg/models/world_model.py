@@ -138,9 +138,10 @@ class WorldModel(nn.Module):
         free = self.cfg.free_nats
         b = self.cfg.kl_balance
         kl_loss = b * kl_prior.clamp_min(free) + (1 - b) * kl_post.clamp_min(free)
-        # The embed head learns to map (stop-gradient) features to (stop-gradient) embeddings.
+        # The embed head learns to map (stop-gradient) features to (stop-gradient) embeddings,
+        # with the same Normal(mean, 1) likelihood as the decoder (the original's `mse` head).
         embed_pred = self.embed_head(post.feat().detach())
-        embed_loss = (embed_pred.float() - embed.detach().float()).pow(2).sum(-1).mean()
+        embed_loss = 0.5 * (embed_pred.float() - embed.detach().float()).pow(2).sum(-1).mean()
         loss = recon_loss + kl_loss + embed_loss
         metrics = {
             "wm/recon": recon_loss.detach(),
