@@ -1,6 +1,6 @@
 """What the explorer's objective rewards, from a run's latest checkpoint.
 
-    python benchmarks/explorer_probe.py RUN_DIR [--seed 0]
+    python benchmarks/explorer_probe.py RUN_DIR [--seed 0] [--precision fp32]
 
 Imagines 15-step rollouts (the behaviour horizon) from the posterior states of one 16 x 50
 replay batch with four action rules (the explorer's policy sampled and its mode, uniform random
@@ -33,8 +33,9 @@ def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("run", type=Path)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--precision", choices=("auto", "fp32", "bf16"), default=None)
     ns = parser.parse_args()
-    cfg, agent, _ = load_run(ns.run)
+    cfg, agent, _ = load_run(ns.run, ns.precision)
     torch.manual_seed(ns.seed)
     replay = Replay(cfg.replay_capacity)  # in memory: the run's files are only read
     for episode in iter_episodes(ns.run / "replay"):

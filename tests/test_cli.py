@@ -93,6 +93,16 @@ def test_eval_command_prints_json(trained_run):
 
 
 @pytest.mark.slow
+def test_eval_precision_override(trained_run):
+    logdir, _ = trained_run
+    out = peg("eval", "--logdir", str(logdir), "--episodes", "1", "--precision", "fp32")
+    assert out.returncode == 0, out.stderr
+    assert json.loads(out.stdout)["precision"] == "fp32"
+    bad = peg("eval", "--logdir", str(logdir), "--precision", "fp64")
+    assert bad.returncode != 0 and "fp64" in bad.stderr and "bf16" in bad.stderr
+
+
+@pytest.mark.slow
 def test_eval_is_reproducible_whatever_the_global_rng(trained_run, monkeypatch):
     """The posterior is sampled while acting: `peg eval --seed S` must fix those samples too."""
     import torch

@@ -97,12 +97,18 @@ def cmd_eval(args: Sequence[str]) -> int:
     parser.add_argument("--logdir", required=True, help="run directory")
     parser.add_argument("--episodes", type=int, default=None, help="episodes per goal")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--precision",
+        choices=("auto", "fp32", "bf16"),
+        default=None,
+        help="act at this precision instead of the run's",
+    )
     ns = parser.parse_args(list(args))
     if ns.episodes is not None and ns.episodes <= 0:
         raise PegError(f"--episodes must be a positive integer, got {ns.episodes}")
     from peg.run.evaluate import evaluate_run
 
-    print(json.dumps(evaluate_run(Path(ns.logdir), ns.episodes, ns.seed)))
+    print(json.dumps(evaluate_run(Path(ns.logdir), ns.episodes, ns.seed, ns.precision)))
     return 0
 
 

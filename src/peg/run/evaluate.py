@@ -58,8 +58,9 @@ def evaluate(
     }
 
 
-def load_run(logdir: Path) -> tuple[Config, Agent, dict[str, Any]]:
-    """(config, agent with the latest checkpoint's weights, checkpoint) of a run directory.
+def load_run(logdir: Path, precision: str | None = None) -> tuple[Config, Agent, dict[str, Any]]:
+    """(config, agent with the latest checkpoint's weights, checkpoint) of a run directory;
+    `precision` (auto, fp32, bf16) overrides the run's for acting.
 
     Reads the directory only (a damaged checkpoint is renamed to ``*.corrupt`` by the
     checkpointer, as on resume)."""
@@ -74,7 +75,7 @@ def load_run(logdir: Path) -> tuple[Config, Agent, dict[str, Any]]:
         raise RunDirError(f"{str(logdir)!r} is not a run directory (no config.yaml)")
     device = pick_device(cfg.device)
     spec = obs_spec(make_env(cfg.env))
-    agent = Agent(spec, cfg, device, resolve_precision(cfg.precision, device))
+    agent = Agent(spec, cfg, device, resolve_precision(precision or cfg.precision, device))
     state = Checkpointer(Path(logdir) / "checkpoints").load_latest(map_location=device)
     if state is None:
         raise RunDirError(f"{str(logdir)!r} has no loadable checkpoint yet")
@@ -82,15 +83,21 @@ def load_run(logdir: Path) -> tuple[Config, Agent, dict[str, Any]]:
     return cfg, agent, state
 
 
-def evaluate_run(logdir: Path, episodes: int | None = None, seed: int = 0) -> dict[str, object]:
+def evaluate_run(
+    logdir: Path, episodes: int | None = None, seed: int = 0, precision: str | None = None
+) -> dict[str, object]:
     """Evaluate the latest checkpoint of a run directory without changing the directory.
 
     `seed` fixes the episodes' starts and the latent's samples (the posterior is sampled while
-    acting), so the same call gives the same result."""
+    acting), so the same call gives the same result; `precision` overrides the run's."""
     from peg.envs.registry import make_env
 
-    cfg, agent, state = load_run(logdir)
+    cfg, agent, state = load_run(logdir, precision)
     torch.manual_seed(seed)
     envs = [make_env(cfg.env) for _ in range(len(make_env(cfg.env).eval_goals()))]
     result = evaluate(envs, agent, episodes or cfg.eval_episodes, np.random.default_rng(seed))
-    return {**result, "env_steps": int(state["counters"]["env_steps"])}
+    return {
+        **result,
+        "env_steps": int(state["counters"]["env_steps"]),
+        "precision": agent.precision,
+    }
