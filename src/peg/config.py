@@ -404,7 +404,9 @@ BUDGET_PRESETS: dict[str, dict[str, Any]] = {
         "behavior.td_negative_factor": 0.1,
         "batch": 16,
         "seq_len": 50,
-        "train_every": 10,
+        # The paper's update frequency (without its second, recent batch). One update per 10
+        # env steps learned far less per wall-clock hour in a seed-0 comparison (pointmaze.md).
+        "train_every": 5,
         "recent_batch": False,
         "envs": 4,
         "prefill": 2_500,
