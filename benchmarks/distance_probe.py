@@ -16,11 +16,9 @@ import argparse
 import json
 from pathlib import Path
 
-import numpy as np
 import torch
 
-from peg.replay import Replay
-from peg.report.figures import iter_episodes
+from peg.report.figures import replay_sample
 from peg.run.evaluate import load_run
 from peg.run.trainer import to_batch
 
@@ -33,10 +31,7 @@ def main() -> None:
     ns = parser.parse_args()
     cfg, agent, state = load_run(ns.run)
     torch.manual_seed(ns.seed)
-    replay = Replay(cfg.replay_capacity)  # in memory: the run's files are only read
-    for episode in iter_episodes(ns.run / "replay"):
-        replay.add(episode)
-    sample = replay.sample(16, 50, rng=np.random.default_rng(ns.seed))
+    sample = replay_sample(ns.run / "replay", cfg.replay_capacity, ns.seed)
     batch = to_batch(sample, agent.wm.spec.kind, agent.device)
     wm, distance = agent.wm, agent.achiever.distance
     with torch.no_grad(), agent.autocast():

@@ -18,13 +18,11 @@ import argparse
 import json
 from pathlib import Path
 
-import numpy as np
 import torch
 
 from peg.agent import Agent
 from peg.models.rssm import State, kl_normal
-from peg.replay import Replay
-from peg.report.figures import iter_episodes
+from peg.report.figures import replay_sample
 from peg.run.evaluate import load_run
 from peg.run.trainer import to_batch
 
@@ -37,10 +35,7 @@ def main() -> None:
     ns = parser.parse_args()
     cfg, agent, _ = load_run(ns.run, ns.precision)
     torch.manual_seed(ns.seed)
-    replay = Replay(cfg.replay_capacity)  # in memory: the run's files are only read
-    for episode in iter_episodes(ns.run / "replay"):
-        replay.add(episode)
-    sample = replay.sample(16, 50, rng=np.random.default_rng(ns.seed))
+    sample = replay_sample(ns.run / "replay", cfg.replay_capacity, ns.seed)
     batch = to_batch(sample, agent.wm.spec.kind, agent.device)
     explorer, rssm = agent.explorer, agent.wm.rssm
     action_dim = agent.spec.action_dim

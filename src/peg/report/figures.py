@@ -119,6 +119,17 @@ def iter_episodes(replay_dir: Path) -> Iterator[dict[str, np.ndarray]]:
             yield ep
 
 
+def replay_sample(
+    replay_dir: Path, capacity: int, seed: int, batch: int = 16, length: int = 50
+) -> dict[str, np.ndarray]:
+    """A (batch, length) replay sample drawn with `seed` from every readable episode of a replay
+    directory, loaded into memory (the directory is only read)."""
+    replay = Replay(capacity)
+    for episode in iter_episodes(replay_dir):
+        replay.add(episode)
+    return replay.sample(batch, length, rng=np.random.default_rng(seed))
+
+
 def read_episodes(replay_dir: Path, last: int = 1) -> list[dict[str, np.ndarray]]:
     """The newest `last` readable episode files of a replay directory, oldest first, read without
     touching the directory (no clean-up of temp files, no renaming of damaged ones)."""
