@@ -1,30 +1,19 @@
 """Environment speed: env steps/s of the Point Maze core and of each gymnasium env.
 
 Run: .venv/bin/python benchmarks/env_speed.py
-(The MuJoCo rows need the `mujoco` extra and are left out without it.)
+(The MuJoCo rows need the `mujoco` extra and are left out without it.) One env's rates alone:
+`peg bench env --env NAME`.
 """
 
 from __future__ import annotations
 
 import importlib.util
-import time
 from collections.abc import Callable
 
 import numpy as np
 
+from peg.bench import env_stepper, steps_per_second
 from peg.envs.pointmaze import PointMazeCore
-from peg.envs.registry import make_env
-
-
-def steps_per_second(step: Callable[[], None], steps_per_call: int, min_time: float = 1.0) -> float:
-    """Call ``step`` repeatedly for at least ``min_time`` seconds; return steps per second."""
-    step()  # warm-up (caches, first allocations)
-    calls, start = 0, time.perf_counter()
-    while (elapsed := time.perf_counter() - start) < min_time:
-        for _ in range(10):
-            step()
-        calls += 10
-    return calls * steps_per_call / elapsed
 
 
 def core_stepper(n: int, pixel: bool) -> Callable[[], None]:
@@ -40,23 +29,6 @@ def core_stepper(n: int, pixel: bool) -> Callable[[], None]:
         if pixel:
             core.render(pos, 64)
         t += 1
-
-    return step
-
-
-def env_stepper(name: str, render: bool = False) -> Callable[[], None]:
-    """Random actions, resetting at truncation; ``render``: also a 64x64 ``render_frame()``
-    (MuJoCo envs) every step."""
-    env = make_env(name)
-    env.reset(seed=0)
-    env.action_space.seed(0)
-
-    def step() -> None:
-        _, _, _, truncated, _ = env.step(env.action_space.sample())
-        if render:
-            env.render_frame()
-        if truncated:
-            env.reset()
 
     return step
 

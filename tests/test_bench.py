@@ -1,10 +1,12 @@
-"""`peg bench update` and `peg bench pickers` produce the promised JSON."""
+"""`peg bench update`, `peg bench pickers` and `peg bench env` produce the promised JSON."""
 
 from __future__ import annotations
 
 import json
 import subprocess
 import sys
+
+import pytest
 
 from peg.goals.registry import picker_names
 
@@ -44,3 +46,16 @@ def test_bench_pickers_covers_every_picker_and_novelty_buffer_sizes():
         assert r["ms_per_pick"] > 0 and 0 < r["loop_share"] < 1
     peg = next(r for r in rows if r["picker"] == "peg")
     assert peg["cycle"] == 3  # the debug preset searches every 3 episodes
+
+
+@pytest.mark.parametrize(
+    ("env", "observation", "with_frame"),
+    [("pointmaze", "state", False), ("pointmaze-pixel", "pixel", False), ("stack3", "state", True)],
+)
+def test_bench_env_json(env, observation, with_frame):
+    r = _bench("env", "--env", env)
+    assert r["env"] == env and r["observation"] == observation
+    assert r["steps_per_s"] > 0
+    assert ("steps_per_s_with_frame" in r) == with_frame
+    if with_frame:
+        assert r["steps_per_s_with_frame"] > 0

@@ -1,9 +1,11 @@
-"""`peg bench update`: time one full update and compare it with the machine's matmul rate."""
+"""`peg bench`: one full update against the machine's matmul rate, goal-picker latency, and
+environment steps per second."""
 
 from __future__ import annotations
 
 import statistics
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -114,6 +116,54 @@ def _timed(fn: Any, *args: Any) -> float:
     start = time.perf_counter()
     fn(*args)
     return (time.perf_counter() - start) * 1e3
+
+
+def steps_per_second(step: Callable[[], None], steps_per_call: int, min_time: float = 1.0) -> float:
+    """Call `step` repeatedly for at least `min_time` seconds (after one warm-up call); return
+    steps per second."""
+    step()
+    calls, start = 0, time.perf_counter()
+    while (elapsed := time.perf_counter() - start) < min_time:
+        for _ in range(10):
+            step()
+        calls += 10
+    return calls * steps_per_call / elapsed
+
+
+def env_stepper(name: str, render: bool = False, seed: int = 0) -> Callable[[], None]:
+    """One random-action step of a fresh `name` env per call, resetting at truncation;
+    `render`: also a 64x64 `render_frame()` every step (MuJoCo state envs)."""
+    env = make_env(name)
+    env.reset(seed=seed)
+    env.action_space.seed(seed)
+
+    def step() -> None:
+        _, _, _, truncated, _ = env.step(env.action_space.sample())
+        if render:
+            env.render_frame()
+        if truncated:
+            env.reset()
+
+    return step
+
+
+def bench_env(cfg: Config, min_time: float = 2.0) -> dict[str, Any]:
+    """Random-action env steps per second of `cfg.env`, single env; for a state env that can
+    render, also with one 64x64 frame per step (what a pixel variant pays)."""
+    env = make_env(cfg.env)
+    pixel = env.obs_key == "image"
+    can_render = hasattr(env, "render_frame") and not pixel
+    env.close()
+    result: dict[str, Any] = {
+        "env": cfg.env,
+        "observation": "pixel" if pixel else "state",
+        "steps_per_s": steps_per_second(env_stepper(cfg.env), 1, min_time),
+    }
+    if can_render:
+        result["steps_per_s_with_frame"] = steps_per_second(
+            env_stepper(cfg.env, render=True), 1, min_time
+        )
+    return result
 
 
 def random_replay(env_name: str, steps: int, seed: int = 0) -> Any:

@@ -138,9 +138,11 @@ def cmd_bench(args: Sequence[str]) -> int:
         prog="peg bench",
         description="Benchmarks; every `peg train` option selects the config. `update`: seconds "
         "per update of a preset, its FLOPs and the fraction of the measured matmul rate. "
-        "`pickers`: milliseconds per pick of every goal picker and its share of the loop.",
+        "`pickers`: milliseconds per pick of every goal picker and its share of the loop. "
+        "`env`: random-action env steps per second of --env (and with a 64x64 frame per step "
+        "for MuJoCo state envs).",
     )
-    parser.add_argument("what", choices=["update", "pickers"])
+    parser.add_argument("what", choices=["update", "pickers", "env"])
     parser.add_argument("--json", action="store_true", help="print JSON (pickers: a list)")
     parser.add_argument("--repeats", type=int, default=5, help="timed repetitions (median)")
     parser.add_argument(
@@ -152,26 +154,29 @@ def cmd_bench(args: Sequence[str]) -> int:
     if ns.warmup < 0:
         raise PegError(f"--warmup must be a non-negative integer, got {ns.warmup}")
     cfg = parse_train_config(rest)
-    from peg.bench import bench_pickers, bench_update
+    from peg.bench import bench_env, bench_pickers, bench_update
 
+    if ns.what == "pickers":
+        rows = bench_pickers(cfg, repeats=ns.repeats)
+        if ns.json:
+            print(json.dumps(rows))
+        else:
+            for row in rows:
+                buffer = f" (buffer {row['buffer']})" if "buffer" in row else ""
+                print(
+                    f"{row['picker'] + buffer:>26}: {row['ms_per_pick']:10.3f} ms/pick, "
+                    f"loop share {row['loop_share']:.2e}"
+                )
+        return 0
     if ns.what == "update":
         result = bench_update(cfg, warmup=ns.warmup, repeats=ns.repeats)
-        if ns.json:
-            print(json.dumps(result))
-        else:
-            for k, v in result.items():
-                print(f"{k:>20}: {v:.4g}" if isinstance(v, float) else f"{k:>20}: {v}")
-        return 0
-    rows = bench_pickers(cfg, repeats=ns.repeats)
-    if ns.json:
-        print(json.dumps(rows))
     else:
-        for row in rows:
-            buffer = f" (buffer {row['buffer']})" if "buffer" in row else ""
-            print(
-                f"{row['picker'] + buffer:>26}: {row['ms_per_pick']:10.3f} ms/pick, "
-                f"loop share {row['loop_share']:.2e}"
-            )
+        result = bench_env(cfg)
+    if ns.json:
+        print(json.dumps(result))
+    else:
+        for k, v in result.items():
+            print(f"{k:>22}: {v:.4g}" if isinstance(v, float) else f"{k:>22}: {v}")
     return 0
 
 
