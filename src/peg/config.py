@@ -590,7 +590,21 @@ def validate(cfg: Config) -> None:
             f"novelty.neighbors ({cfg.novelty.neighbors}) must not exceed "
             f"novelty.buffer_size ({cfg.novelty.buffer_size})"
         )
-    picker_and_schedule(cfg)
+    _check_picker_fits_env(cfg)
+
+
+def _check_picker_fits_env(cfg: Config) -> None:
+    """`random` draws points of the goal space, which an image environment's goals are not."""
+    from peg.envs.registry import env_info
+    from peg.goals.registry import picker_names
+
+    picker, _ = picker_and_schedule(cfg)
+    if picker == "random" and env_info(cfg.env).obs_kind == "image":
+        valid = [name for name in picker_names() if name != "random"]
+        raise ConfigError(
+            f"picker 'random' needs a state environment; {cfg.env!r} has image goals "
+            f"(valid choices there: {', '.join(valid)})"
+        )
 
 
 def _check_seq_len(cfg: Config) -> None:

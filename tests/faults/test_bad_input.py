@@ -35,6 +35,10 @@ def _cases(tmp: Path, run: Path) -> list[tuple[list[str], str]]:
         (["train", "--preset", "huge"], "unknown preset 'huge'; valid choices: paper, cpu, debug"),
         ([*train, "--method", "magic"], "unknown method 'magic'; valid choices: peg"),
         ([*train, "--picker", "oracle"], "unknown picker 'oracle'; valid choices: peg"),
+        (
+            [*train, "--env", "stack3-pixel", "--picker", "random"],
+            "picker 'random' needs a state environment; 'stack3-pixel' has image goals",
+        ),
         ([*train, "--schedule", "later"], "unknown schedule 'later'; valid choices: go-explore"),
         ([*train, "--device", "tpu"], "--device"),
         ([*train, "--precision", "fp8"], "--precision"),
