@@ -135,7 +135,8 @@ class NoveltyConfig:
     scope_shrink: float = 0.5
     """Each generation's scope is this fraction of the previous one, centred on the best point."""
     add_reached: bool = False
-    """Also add the states the agent reached to the buffer."""
+    """Also add the state each training episode ended in (the state the agent actually reached) to
+    the buffer."""
     descriptor: Literal["goal", "embedding"] = "goal"
     """Behaviour descriptor: the goal-space vector, or the encoder embedding of the goal
     observation (for pixel envs); the buffer stores descriptors."""
