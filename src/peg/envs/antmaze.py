@@ -13,8 +13,13 @@ Evaluation goals: 8 locations (0,.2) (2,.2) (4,.2) (4,2.2) (4,4.2) (2,4.2) (0,4.
 headings (yaw 0, 90, 180, 270 degrees, in that order per location) of a fixed standing pose with
 zero velocity. Success: xy distance to the goal below 1.0.
 
-gymnasium-robotics' AntMaze (the original's base) is not used: its compatibility with mujoco 4.0.1
-was not tried, and the maze is 22 wall boxes added to the ant model gymnasium already ships.
+gymnasium-robotics' AntMaze (the original's base) is not used. It does run here: 1.4.2's
+``AntMaze_UMaze-v5`` with this map as ``maze_map`` stepped 100 random actions on mujoco 4.0.1
+(2026-12-15). Matching this task with it would still need a wrapper for the parts it does
+differently: the maze centred on the origin with 4 m cells by default (``maze_size_scaling``),
+random start and goal cells at reset, x and y kept out of its observation (105-d with contact
+forces, 27-d without), and its own reset noise. This model is those 22 wall boxes added to the
+ant gymnasium already ships, with no extra dependency.
 """
 
 from __future__ import annotations
