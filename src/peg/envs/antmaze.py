@@ -15,10 +15,10 @@ zero velocity. Success: xy distance to the goal below 1.0.
 
 gymnasium-robotics' AntMaze (the original's base) is not used. It does run here: 1.4.2's
 ``AntMaze_UMaze-v5`` with this map as ``maze_map`` stepped 100 random actions on mujoco 4.0.1
-(2026-12-15). Matching this task with it would still need a wrapper for the parts it does
-differently: the maze centred on the origin with 4 m cells by default (``maze_size_scaling``),
-random start and goal cells at reset, x and y kept out of its observation (105-d with contact
-forces, 27-d without), and its own reset noise. This model is those 22 wall boxes added to the
+(2026-12-15). It cannot take this task's 2 m cells and 1 m walls: its constructor fixes
+``maze_size_scaling=4`` and ``maze_height=0.5``; it also centres the maze on the origin, draws
+start and goal cells at reset and keeps x and y out of its observation (105-d as measured,
+27-d without contact forces). This model is those 22 wall boxes added to the
 ant gymnasium already ships, with no extra dependency.
 """
 
