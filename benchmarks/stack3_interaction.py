@@ -7,14 +7,18 @@ Long before any goal is reached, a run's replay tells whether the agent touches 
 For each episode (from its states, in metres): ``moved``, some cube ends up more than 2 cm from
 where the episode started it at some step; ``held``, some cube stays more than 2 cm above resting
 height (in the gripper or on another cube) for 10 steps in a row (0.4 s: random actions toss
-cubes up for a step or a few); and, per goal group (``pick``, ``towers2``, ``towers3``), the
-closest approach to any goal of the group under the success rule (the largest of the four
-grip-point and cube distances, minimised over steps; success is below 0.03 m). The figure shows
-the fraction of episodes that hold a cube up over a sliding window, and the best approach so far,
-against env steps. Each run's ``success_rate`` is, per group, the mean over its goals of the
-fraction of episodes that met the goal at some step (evaluation's rule; for training episodes the
-goal they chased is ignored). ``--random STEPS`` adds uniformly random actions from reset: its
-``success_rate`` is the success of a random policy. Prints one JSON object per run.
+cubes up for a step or a few); per goal group (``pick``, ``towers2``, ``towers3``), the closest
+approach to any goal of the group under the success rule (the largest of the four grip-point and
+cube distances, minimised over steps; success is below 0.03 m); and the mean height above rest
+of the cubes of the episode's own goal (a physical state rests its cubes on the table, on each
+other or in the gripper; points drawn uniformly in the 14-d goal box float 0.14 m up on average).
+
+The figure shows the fraction of episodes that hold a cube up over a sliding window, and the best
+approach so far, against env steps. Each run's ``success_rate`` is, per group, the mean over its
+goals of the fraction of episodes that met the goal at some step (evaluation's rule; for training
+episodes the goal they chased is ignored). ``--random STEPS`` adds uniformly random actions from
+reset: its ``success_rate`` is the success of a random policy (its goal height is that of the one
+fixed goal it was given, meaningless). Prints one JSON object per run.
 """
 
 from __future__ import annotations
@@ -47,9 +51,12 @@ HELD_STEPS = 10
 REST_Z = TABLE_TOP + BLOCK_HALF
 
 
-def episode_interaction(states: np.ndarray, goals: np.ndarray) -> dict[str, object]:
-    """Interaction of one episode's normalised states (T, 14) with the cubes, and its closest
-    approach (metres, under the success rule) to each goal of `goals` (G, 14)."""
+def episode_interaction(
+    states: np.ndarray, goal: np.ndarray, goals: np.ndarray
+) -> dict[str, object]:
+    """Interaction of one episode's normalised states (T, 14) with the cubes, the mean height of
+    its own `goal`'s cubes above rest, and its closest approach (metres, under the success rule)
+    to each evaluation goal of `goals` (G, 14)."""
     objects = object_positions(denormalize(states))  # (T, 4, 3): grip point, three cubes
     cubes = objects[:, 1:]
     shift = np.linalg.norm(cubes - cubes[0], axis=-1)
@@ -57,6 +64,7 @@ def episode_interaction(states: np.ndarray, goals: np.ndarray) -> dict[str, obje
     target = object_positions(denormalize(goals))  # (G, 4, 3)
     worst = np.linalg.norm(objects[:, None] - target[None], axis=-1).max(-1)  # (T, G)
     return {
+        "goal_height": float((object_positions(denormalize(goal))[1:, 2] - REST_Z).mean()),
         "moved": bool(shift.max() > MOVED_M),
         "held": longest_run(up) >= HELD_STEPS,
         "approach": worst.min(0),
@@ -74,23 +82,25 @@ def longest_run(flags: np.ndarray) -> int:
 
 
 def interaction_curve(episodes: Iterable[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
-    """Per episode in order: env steps so far, moved, held, and the closest approach (metres) to
-    each of the 15 goals (episodes, 15)."""
+    """Per episode in order: env steps so far, moved, held, its goal's cube height and the
+    closest approach (metres) to each of the 15 goals (episodes, 15)."""
     goals = eval_goals()
-    steps, moved, held, approach = [], [], [], []
+    steps, moved, held, approach, goal_height = [], [], [], [], []
     total = 0
     for ep in episodes:
-        row = episode_interaction(ep["state"], goals)
+        row = episode_interaction(ep["state"], ep["goal"], goals)
         total += len(ep["action"]) - 1
         steps.append(total)
         moved.append(row["moved"])
         held.append(row["held"])
         approach.append(row["approach"])
+        goal_height.append(row["goal_height"])
     return {
         "steps": np.asarray(steps),
         "moved": np.asarray(moved),
         "held": np.asarray(held),
         "approach": np.asarray(approach).reshape(-1, len(goals)),
+        "goal_height": np.asarray(goal_height),
     }
 
 
@@ -141,6 +151,9 @@ def main() -> None:
                 "moved": float(curve["moved"].mean()),
                 "held": float(curve["held"].mean()),
                 "held_last_window": float(curve["held"][-ns.window :].mean()),
+                "goal_cube_height_m_last_window": round(
+                    float(curve["goal_height"][-ns.window :].mean()), 4
+                ),
                 "best_approach_m": {k: round(float(v[-1]), 4) for k, v in best_group.items()},
                 "success_rate": {k: round(float(v), 4) for k, v in hits.items()},
             }
