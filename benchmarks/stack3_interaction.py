@@ -40,6 +40,7 @@ from peg.envs.stack3 import (
     SUCCESS_DISTANCE,
     TABLE_TOP,
     denormalize,
+    goal_error,
     object_positions,
 )
 from peg.envs.stack3_goals import GOAL_GROUPS, eval_goals
@@ -61,8 +62,7 @@ def episode_interaction(
     cubes = objects[:, 1:]
     shift = np.linalg.norm(cubes - cubes[0], axis=-1)
     up = cubes[..., 2] - REST_Z > LIFTED_M  # (T, 3)
-    target = object_positions(denormalize(goals))  # (G, 4, 3)
-    worst = np.linalg.norm(objects[:, None] - target[None], axis=-1).max(-1)  # (T, G)
+    worst = goal_error(states[:, None], goals[None])  # (T, G)
     return {
         "goal_height": float((object_positions(denormalize(goal))[1:, 2] - REST_Z).mean()),
         "moved": bool(shift.max() > MOVED_M),
@@ -159,10 +159,12 @@ def main() -> None:
             }
         )
         print(json.dumps(rows[-1]))
-    ax_touch.set_title(f"episodes holding a cube up (last {ns.window})")
+    ax_touch.set_title(
+        f"episodes with a cube held up, in the gripper or stacked (last {ns.window})"
+    )
     ax_touch.set_ylim(0, 1.02)
     ax_best.set_title("closest approach so far: pick (-), 2-tower (--), 3-tower (:)")
-    ax_best.axhline(0.03, color="k", lw=0.8, alpha=0.5)
+    ax_best.axhline(SUCCESS_DISTANCE, color="k", lw=0.8, alpha=0.5)
     ax_best.set_ylabel("metres (success < 0.03)")
     for ax in (ax_touch, ax_best):
         ax.set_xlabel("env steps")

@@ -15,7 +15,7 @@ from torch.utils.flop_counter import FlopCounterMode
 from peg.agent import Agent, obs_spec
 from peg.config import Config
 from peg.device import pick_device, resolve_precision
-from peg.envs.registry import make_env
+from peg.envs.registry import env_info, make_env
 
 
 def matmul_rate(device: torch.device, precision: str, size: int = 1024, repeats: int = 10) -> float:
@@ -131,17 +131,17 @@ def steps_per_second(step: Callable[[], None], steps_per_call: int, min_time: fl
 
 
 def env_stepper(name: str, render: bool = False, seed: int = 0) -> Callable[[], None]:
-    """One random-action step of a fresh `name` env per call, resetting at truncation;
+    """One random-action step of a fresh `name` env per call, resetting when an episode ends;
     `render`: also a 64x64 `render_frame()` every step (MuJoCo state envs)."""
     env = make_env(name)
     env.reset(seed=seed)
     env.action_space.seed(seed)
 
     def step() -> None:
-        _, _, _, truncated, _ = env.step(env.action_space.sample())
+        _, _, terminated, truncated, _ = env.step(env.action_space.sample())
         if render:
             env.render_frame()
-        if truncated:
+        if terminated or truncated:
             env.reset()
 
     return step
@@ -150,9 +150,9 @@ def env_stepper(name: str, render: bool = False, seed: int = 0) -> Callable[[], 
 def bench_env(cfg: Config, min_time: float = 2.0) -> dict[str, Any]:
     """Random-action env steps per second of `cfg.env`, single env; for a state env that can
     render, also with one 64x64 frame per step (what a pixel variant pays)."""
+    pixel = env_info(cfg.env).obs_kind == "image"
     env = make_env(cfg.env)
-    pixel = env.obs_key == "image"
-    can_render = hasattr(env, "render_frame") and not pixel
+    can_render = not pixel and hasattr(env, "render_frame")
     env.close()
     result: dict[str, Any] = {
         "env": cfg.env,

@@ -595,16 +595,16 @@ def validate(cfg: Config) -> None:
 
 
 def _check_picker_fits_env(cfg: Config) -> None:
-    """`random` draws points of the goal space, which an image environment's goals are not."""
+    """An environment that cannot render an arbitrary goal vector (Mario) needs goals that are
+    stored replay steps; a vector picker's goal would be shown as the nearest evaluation goal."""
     from peg.envs.registry import env_info
-    from peg.goals.registry import picker_names
+    from peg.goals.registry import FRAME_PICKERS
 
     picker, _ = picker_and_schedule(cfg)
-    if picker == "random" and env_info(cfg.env).obs_kind == "image":
-        valid = [name for name in picker_names() if name != "random"]
+    if not env_info(cfg.env).renders_goals and picker not in FRAME_PICKERS:
         raise ConfigError(
-            f"picker 'random' needs a state environment; {cfg.env!r} has image goals "
-            f"(valid choices there: {', '.join(valid)})"
+            f"picker {picker!r} proposes goal vectors, which {cfg.env!r} cannot render; "
+            f"valid choices there: {', '.join(FRAME_PICKERS)} (e.g. --picker replay-search)"
         )
 
 

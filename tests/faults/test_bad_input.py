@@ -36,8 +36,12 @@ def _cases(tmp: Path, run: Path) -> list[tuple[list[str], str]]:
         ([*train, "--method", "magic"], "unknown method 'magic'; valid choices: peg"),
         ([*train, "--picker", "oracle"], "unknown picker 'oracle'; valid choices: peg"),
         (
-            [*train, "--env", "stack3-pixel", "--picker", "random"],
-            "picker 'random' needs a state environment; 'stack3-pixel' has image goals",
+            [*train, "--env", "mario", "--picker", "random"],
+            "picker 'random' proposes goal vectors, which 'mario' cannot render; valid choices",
+        ),
+        (
+            [*train, "--env", "mario"],
+            "picker 'peg' proposes goal vectors, which 'mario' cannot render; valid choices",
         ),
         ([*train, "--schedule", "later"], "unknown schedule 'later'; valid choices: go-explore"),
         ([*train, "--device", "tpu"], "--device"),

@@ -34,6 +34,9 @@ class EnvInfo:
     entry_point: str
     action_space: str
     kwargs: dict[str, Any] = field(default_factory=dict, hash=False)
+    renders_goals: bool = True
+    """Whether any goal-space vector can be shown as its goal observation (Mario cannot: it only
+    has the frames of its stored goals)."""
 
 
 _POINTMAZE_ACTIONS = "Box(-0.95, 0.95, (2,), float32)"
@@ -115,6 +118,7 @@ ENV_SPECS: dict[str, EnvInfo] = {
             extra="mario",
             entry_point="peg.envs.mario:MarioEnv",
             action_space="Box(-1.0, 1.0, (7,), float32)",
+            renders_goals=False,
         ),
     )
 }

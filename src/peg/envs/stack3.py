@@ -192,6 +192,13 @@ def object_positions(raw: np.ndarray) -> np.ndarray:
     return np.concatenate([raw[..., None, :3], raw[..., 5:].reshape(*raw.shape[:-1], 3, 3)], -2)
 
 
+def goal_error(state: np.ndarray, goal: np.ndarray) -> np.ndarray:
+    """The largest of the grip-point and cube distances (metres) between normalised states and
+    goals (..., 14), broadcast against each other; success is below `SUCCESS_DISTANCE`."""
+    diff = object_positions(denormalize(state)) - object_positions(denormalize(goal))
+    return np.linalg.norm(diff, axis=-1).max(-1)
+
+
 class Stack3Sim:
     """The MuJoCo model and data of the task, reading and writing raw 14-d states."""
 
@@ -307,8 +314,7 @@ class Stack3Env(GoalEnv):
 
     def success(self, state: np.ndarray, goal: np.ndarray) -> bool:
         """The grip point and every cube within 0.03 m of the goal's (judged in metres)."""
-        diff = object_positions(denormalize(state)) - object_positions(denormalize(goal))
-        return bool((np.linalg.norm(diff, axis=-1) < SUCCESS_DISTANCE).all())
+        return bool(goal_error(state, goal) < SUCCESS_DISTANCE)
 
     def goal_observation(self, goal: np.ndarray) -> np.ndarray:
         """The goal vector (float32) or, for the pixel variant, the goal state rendered."""

@@ -19,6 +19,11 @@ PICKERS: dict[str, str] = {
 }
 
 
+# Pickers whose goals are stored replay steps, frames included: the only ones that can give goals
+# to an environment that cannot render an arbitrary goal vector (`EnvInfo.renders_goals`).
+FRAME_PICKERS = ("replay", "replay-search")
+
+
 def picker_names() -> list[str]:
     return list(PICKERS)
 
