@@ -159,9 +159,7 @@ def main() -> None:
             }
         )
         print(json.dumps(rows[-1]))
-    ax_touch.set_title(
-        f"episodes with a cube held up, in the gripper or stacked (last {ns.window})"
-    )
+    ax_touch.set_title(f"a cube held up (gripper or stacked), last {ns.window} episodes")
     ax_touch.set_ylim(0, 1.02)
     ax_best.set_title("closest approach so far: pick (-), 2-tower (--), 3-tower (:)")
     ax_best.axhline(SUCCESS_DISTANCE, color="k", lw=0.8, alpha=0.5)

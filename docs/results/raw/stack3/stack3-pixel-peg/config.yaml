@@ -1,0 +1,90 @@
+env: stack3-pixel
+preset:
+- cpu
+logdir: runs/stack3-pixel-peg
+method: peg
+picker: replay-search
+schedule: null
+steps: 1000000
+seed: 0
+device: auto
+precision: auto
+compile: false
+envs: 4
+prefill: 2500
+pretrain: 100
+train_every: 5
+batch: 16
+seq_len: 50
+recent_window: 2000
+recent_batch: false
+replay_capacity: 1000000
+eval_every: 20
+eval_episodes: 2
+checkpoint_every: 10
+log_every: 10
+progress: false
+max_faults: 10
+force_config: false
+model:
+  deter: 128
+  stoch: 32
+  hidden: 128
+  units: 200
+  layers: 3
+  kl_balance: 0.8
+  free_nats: 1.0
+  lr: 0.0003
+  eps: 1.0e-05
+  grad_clip: 100.0
+  weight_decay: 1.0e-06
+  cnn_depth: 16
+behavior:
+  units: 200
+  layers: 3
+  horizon: 15
+  imagine_starts: 400
+  discount: 0.99
+  lam: 0.95
+  actor_lr: 8.0e-05
+  critic_lr: 8.0e-05
+  actor_entropy: 1.0e-05
+  slow_target_every: 100
+  grad_clip: 100.0
+  td_lr: 8.0e-05
+  td_positives: 256
+  td_negative_factor: 0.1
+  ensemble: 5
+  ensemble_lr: 0.0003
+go_explore:
+  goal_steps: 75
+  subgoal_threshold: 1.0
+planner:
+  kind: mppi
+  samples: 300
+  iterations: 5
+  horizon: 50
+  elite_fraction: 0.2
+  mppi_gamma: 10.0
+  init_mean: null
+  init_std: 0.5
+  research_every: 50
+  last_returns: 10
+novelty:
+  buffer_size: 10000
+  full_policy: fifo
+  candidates: 10
+  neighbors: 5
+  generations: 2
+  scope_shrink: 0.5
+  add_reached: false
+  descriptor: goal
+density:
+  bandwidth: 0.1
+  fit_states: 10000
+  candidates: 10000
+  refit_every: 50
+  rtol: 0.0
+replay_search:
+  candidates: 10000
+  top_k: 100
