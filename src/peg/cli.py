@@ -144,9 +144,11 @@ def cmd_bench(args: Sequence[str]) -> int:
     )
     parser.add_argument("what", choices=["update", "pickers", "env"])
     parser.add_argument("--json", action="store_true", help="print JSON (pickers: a list)")
-    parser.add_argument("--repeats", type=int, default=5, help="timed repetitions (median)")
     parser.add_argument(
-        "--warmup", type=int, default=1, help="untimed updates first (--compile needs 3)"
+        "--repeats", type=int, default=5, help="timed repetitions (median; update, pickers)"
+    )
+    parser.add_argument(
+        "--warmup", type=int, default=1, help="untimed updates first (update; --compile needs 3)"
     )
     ns, rest = parser.parse_known_args(list(args))
     if ns.repeats <= 0:
