@@ -23,9 +23,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from peg.bench import random_replay
 from peg.envs.pointmaze import MAZE_SIZE, cell_of
-from peg.report.figures import iter_episodes
+from peg.report.figures import labelled_episodes, save_figure_and_rows
 
 
 def coverage_curve(episodes: Iterable[dict[str, np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
@@ -52,10 +51,7 @@ def main() -> None:
     rows = []
     fig, ax = plt.subplots(figsize=(6, 3.6))
     colours: dict[str, str] = {}
-    pairs = (item.split("=", 1) for item in ns.runs)
-    sources = [(label, iter_episodes(Path(run) / "replay")) for label, run in pairs]
-    if ns.random:
-        sources.append(("random actions", random_replay("pointmaze", ns.random).episodes()))
+    sources = labelled_episodes(ns.runs, "pointmaze", ns.random)
     for label, episodes in sources:
         steps, cov = coverage_curve(episodes)
         group = label.split("-s")[0]
@@ -86,10 +82,7 @@ def main() -> None:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    ns.out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(ns.out, dpi=110)
-    if ns.json:
-        ns.json.write_text(json.dumps(rows, indent=1) + "\n")
+    save_figure_and_rows(fig, ns.out, rows, ns.json)
 
 
 if __name__ == "__main__":

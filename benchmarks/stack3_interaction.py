@@ -34,7 +34,6 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from peg.bench import random_replay
 from peg.envs.stack3 import (
     BLOCK_HALF,
     SUCCESS_DISTANCE,
@@ -44,7 +43,7 @@ from peg.envs.stack3 import (
     object_positions,
 )
 from peg.envs.stack3_goals import GOAL_GROUPS, eval_goals
-from peg.report.figures import iter_episodes
+from peg.report.figures import labelled_episodes, save_figure_and_rows
 
 MOVED_M = 0.02
 LIFTED_M = 0.02
@@ -125,10 +124,7 @@ def main() -> None:
     parser.add_argument("--random", type=int, default=0, metavar="STEPS")
     parser.add_argument("--window", type=int, default=20, metavar="EPISODES")
     ns = parser.parse_args()
-    pairs = (item.split("=", 1) for item in ns.runs)
-    sources = [(label, iter_episodes(Path(run) / "replay")) for label, run in pairs]
-    if ns.random:
-        sources.append(("random actions", random_replay("stack3", ns.random).episodes()))
+    sources = labelled_episodes(ns.runs, "stack3", ns.random)
     fig, (ax_touch, ax_best) = plt.subplots(1, 2, figsize=(10, 3.6))
     rows = []
     for i, (label, episodes) in enumerate(sources):
@@ -169,10 +165,7 @@ def main() -> None:
         ax.grid(alpha=0.3)
     ax_touch.legend(fontsize=8)
     fig.tight_layout()
-    ns.out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(ns.out, dpi=110)
-    if ns.json:
-        ns.json.write_text(json.dumps(rows, indent=1) + "\n")
+    save_figure_and_rows(fig, ns.out, rows, ns.json)
 
 
 if __name__ == "__main__":

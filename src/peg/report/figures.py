@@ -12,6 +12,7 @@ every state dimension over time.
 
 from __future__ import annotations
 
+import json
 import math
 import re
 from collections.abc import Iterator, Sequence
@@ -117,6 +118,34 @@ def iter_episodes(replay_dir: Path) -> Iterator[dict[str, np.ndarray]]:
     for _, path in episode_files(replay_dir):
         if (ep := read_episode_file(path)) is not None:
             yield ep
+
+
+def labelled_episodes(
+    runs: Sequence[str], random_env: str, random_steps: int = 0
+) -> list[tuple[str, Iterator[dict[str, np.ndarray]]]]:
+    """(label, episodes oldest first) for each ``LABEL=RUN_DIR`` (read from its replay
+    directory) and, when `random_steps` > 0, ``"random actions"``: that many steps of uniformly
+    random actions in `random_env` from reset (the baseline of the replay benchmarks)."""
+    sources = []
+    for item in runs:
+        label, run = item.split("=", 1)
+        sources.append((label, iter_episodes(Path(run) / "replay")))
+    if random_steps:
+        from peg.bench import random_replay
+
+        sources.append(("random actions", random_replay(random_env, random_steps).episodes()))
+    return sources
+
+
+def save_figure_and_rows(
+    fig: Any, out: Path, rows: list[dict[str, Any]], json_path: Path | None, dpi: int = 110
+) -> Path:
+    """Save a benchmark's figure as `out` and, when `json_path` is given, its result rows there
+    as a JSON list."""
+    saved = _save(fig, out, dpi)
+    if json_path:
+        Path(json_path).write_text(json.dumps(rows, indent=1) + "\n")
+    return saved
 
 
 def replay_sample(
