@@ -18,7 +18,7 @@ gymnasium-robotics' AntMaze (the original's base) is not used. It does run here:
 (2026-12-15). It cannot take this task's 2 m cells and 1 m walls: its constructor fixes
 ``maze_size_scaling=4`` and ``maze_height=0.5`` (4 m cells, walls 0.5 x 4 = 2 m tall). It also
 centres the maze on the origin, draws start and goal cells at reset and keeps x and y out of its
-observation (105-d as measured, 27-d without contact forces). This model is those 22 wall boxes
+observation. This model is those 22 wall boxes
 added to the ant gymnasium already ships, with no extra dependency.
 """
 
