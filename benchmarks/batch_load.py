@@ -36,6 +36,8 @@ def main() -> None:
         replay = Replay(capacity)
         for episode in iter_episodes(run / "replay"):
             replay.add(episode)
+        if replay.num_steps == 0:
+            raise SystemExit(f"{run}: no replay episodes under {run / 'replay'}")
         key = "image" if "image" in next(replay.episodes()) else "state"
         rng = np.random.default_rng(0)
         sample_ms, batch_ms = [], []
