@@ -1,5 +1,6 @@
 """Properties every registered goal picker shares: goals inside the goal bounds, same seed same
-goals, another seed other goals, on the real Point Maze with a real (untrained) agent and a random-action replay."""
+goals, another seed other goals; on the real Point Maze with a real (untrained) agent and a
+random-action replay."""
 
 from __future__ import annotations
 
