@@ -12,7 +12,7 @@ from peg.behavior.achiever import Achiever
 from peg.behavior.actor_critic import optimizer_step
 from peg.behavior.explorer import Explorer
 from peg.config import Config
-from peg.device import autocast, compile_networks
+from peg.device import autocast, compile_objectives
 from peg.envs.base import GoalEnv
 from peg.models.rssm import State
 from peg.models.world_model import ObsSpec, WorldModel
@@ -50,7 +50,7 @@ class Agent(nn.Module):
         self.explorer = Explorer(self.wm, spec.action_dim, cfg.behavior)
         self.to(device)
         if cfg.compile:
-            compile_networks(self)
+            compile_objectives(self.achiever, self.explorer)
         m = cfg.model
         self.wm_opt = torch.optim.AdamW(
             self.wm.parameters(), m.lr, eps=m.eps, weight_decay=m.weight_decay

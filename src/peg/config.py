@@ -195,9 +195,9 @@ class Config:
     precision: Literal["auto", "fp32", "bf16"] = "auto"
     """auto = bf16 autocast where the hardware supports it, float32 otherwise."""
     compile: bool = False
-    """torch.compile the networks (MLPs, GRU cell, ensemble); a function that fails to compile
-    runs eagerly. Off by default: on the 2-core CPU it gave no gain for the `cpu` update
-    (docs/results/speed.md); meant for GPUs."""
+    """torch.compile each behaviour's imagined rollout, rewards and actor loss as one graph; a
+    graph that fails to compile runs eagerly. Off by default: compiling takes minutes at start-up
+    and on resume (docs/results/speed.md has the measured gain)."""
     envs: int = 1
     """Environments collected in parallel (batched policy inference)."""
     prefill: int = 5_000

@@ -57,19 +57,10 @@ def autocast(device: torch.device, precision: str) -> contextlib.AbstractContext
     return contextlib.nullcontext()
 
 
-def compile_networks(root: nn.Module) -> int:
-    """`torch.compile` every network of `root` in place (MLPs, the GRU cell, the ensemble);
-    returns how many. Parameters and state-dict keys are unchanged, so checkpoints are the same
-    with or without it. A module whose compilation fails falls back to eager execution."""
-    from peg.models.nets import EnsembleMLP, LayerNormGRUCell, Sequential
-
-    # All instances of a class share one code object, and dynamo keeps a cache entry per
-    # instance and input shape: the default limit (8) would silently leave most of them eager.
-    torch._dynamo.config.cache_size_limit = max(torch._dynamo.config.cache_size_limit, 256)
+def compile_objectives(*behaviours: nn.Module) -> None:
+    """`torch.compile` each behaviour's `objective` (its imagined rollout, rewards and actor
+    loss) as one graph, in place; parameters and checkpoints are unchanged. A graph that fails
+    to compile runs eagerly."""
     torch._dynamo.config.suppress_errors = True
-    count = 0
-    for module in root.modules():
-        if isinstance(module, Sequential | LayerNormGRUCell | EnsembleMLP):
-            module.compile(dynamic=False)
-            count += 1
-    return count
+    for behaviour in behaviours:
+        behaviour.objective = torch.compile(behaviour.objective, dynamic=False)

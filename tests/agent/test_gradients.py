@@ -37,10 +37,9 @@ def test_achiever_actor_loss_reaches_actor_through_dynamics(agent, batch):
     start = post.detach().map(lambda x: x.reshape(-1, x.shape[-1]))
     goal = metrics["_embed"].detach().reshape(-1, agent.wm.embed_dim)
     ac = agent.achiever.ac
-    states, _, _ = ac.imagine(agent.wm.rssm, start, goal, 3)
     with frozen(agent.wm, agent.achiever.distance):
-        rewards = agent.achiever.reward(agent.wm, states, goal)
-    rewards.sum().backward()
+        imagined = agent.achiever.objective(agent.wm, start, goal)
+    imagined.rewards.sum().backward()
     # The reward depends on the actor only through the imagined states: the gradient must reach
     # the actor's first layer, while the frozen world model and D receive none.
     assert ac.actor[0].weight.grad is not None and ac.actor[0].weight.grad.abs().sum() > 0

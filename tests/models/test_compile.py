@@ -1,38 +1,49 @@
-"""`compile = True`: the compiled networks compute what the eager ones do, and an update runs."""
+"""`compile = True`: each behaviour's objective is one compiled graph that computes what the
+eager one does, and an update with it trains."""
 
 from __future__ import annotations
 
 import pytest
 import torch
+import torch._inductor.config as inductor_config
 
 from peg.agent import Agent, obs_spec
+from peg.behavior.actor_critic import frozen
 from peg.bench import synthetic_batch
-from peg.device import compile_networks
 
 
 @pytest.mark.slow
-def test_compiled_agent_matches_eager_and_trains(debug_cfg, maze):
-    debug_cfg.precision = "fp32"
+def test_compiled_objectives_match_eager_and_train(debug_cfg, maze, monkeypatch):
+    # Inductor draws its own random numbers unless told to call torch's generator.
+    monkeypatch.setattr(inductor_config, "fallback_random", True)
+    torch._dynamo.reset()
     spec = obs_spec(maze)
     eager = Agent(spec, debug_cfg, torch.device("cpu"), "fp32")
+    debug_cfg.compile = True
     compiled = Agent(spec, debug_cfg, torch.device("cpu"), "fp32")
     compiled.load_state_dict(eager.state_dict())
-    assert compile_networks(compiled) > 10
     assert compiled.state_dict().keys() == eager.state_dict().keys()  # checkpoints unchanged
     batch = synthetic_batch(debug_cfg, maze, torch.device("cpu"))
 
-    losses = []
+    results = []
     for agent in (eager, compiled):
-        torch.manual_seed(0)  # the RSSM's samples are drawn outside the compiled networks
-        loss, post, _ = agent.wm.loss(batch)
-        losses.append((loss.detach(), post.feat().detach()))
-    torch.testing.assert_close(losses[1][0], losses[0][0], rtol=1e-4, atol=1e-4)
-    torch.testing.assert_close(losses[1][1], losses[0][1], rtol=1e-4, atol=1e-4)
+        torch.manual_seed(0)
+        _, post, metrics = agent.wm.loss(batch)
+        start = post.detach().map(lambda x: x.reshape(-1, x.shape[-1]))
+        goal = metrics["_embed"].detach().reshape(-1, agent.wm.embed_dim)
+        with frozen(agent.wm, agent.achiever.distance, agent.explorer.disagreement):
+            achieved = agent.achiever.objective(agent.wm, start, goal)
+            explored = agent.explorer.objective(agent.wm, start)
+        achieved.actor_loss.backward()
+        grad = agent.achiever.ac.actor[0].weight.grad.clone()
+        results.append((achieved.actor_loss, achieved.returns, explored.actor_loss, grad))
+    for got, want in zip(results[1], results[0], strict=True):
+        torch.testing.assert_close(got.detach(), want.detach(), rtol=1e-4, atol=1e-5)
+    assert torch._dynamo.utils.counters["stats"]["unique_graphs"] >= 2  # really compiled
 
     before = [p.detach().clone() for p in compiled.parameters()]
-    metrics = compiled.train_step(batch)
-    assert all(torch.isfinite(torch.tensor(v)) for v in metrics.values())
-    assert metrics["wm/skipped"] == 0.0
-    assert torch._dynamo.utils.counters["stats"]["unique_graphs"] > 10  # really compiled
+    train_metrics = compiled.train_step(batch)
+    assert all(torch.isfinite(torch.tensor(v)) for v in train_metrics.values())
+    assert train_metrics["achiever/skipped"] == 0.0 and train_metrics["explorer/skipped"] == 0.0
     changed = [not torch.equal(a, p) for a, p in zip(before, compiled.parameters(), strict=True)]
     assert sum(changed) > len(changed) // 2

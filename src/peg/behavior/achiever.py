@@ -7,7 +7,7 @@ from typing import NamedTuple
 import torch
 from torch import nn
 
-from peg.behavior.actor_critic import ActorCritic, frozen, optimizer_step
+from peg.behavior.actor_critic import ActorCritic, Imagined, frozen, optimizer_step
 from peg.config import BehaviorConfig
 from peg.models.nets import mlp
 from peg.models.rssm import State
@@ -111,20 +111,23 @@ class Achiever(nn.Module):
         goal = goal_embed.unsqueeze(0).expand(feats.shape[0], -1, -1)
         return -self.distance(wm.embed_head(feats), goal)
 
+    def objective(self, wm: WorldModel, start: State, goal_embed: torch.Tensor) -> Imagined:
+        """The imagined rollout toward `goal_embed`, its rewards and the actor's loss (one graph
+        under `--compile`); call it with the world model and D frozen."""
+        states, _, entropy = self.ac.imagine(wm.rssm, start, goal_embed, self.cfg.horizon)
+        rewards = self.reward(wm, states, goal_embed)
+        return self.ac.actor_objective(states, entropy, rewards, goal_embed)
+
     def train_step(
         self, wm: WorldModel, start: State, goal_embed: torch.Tensor, sequence: torch.Tensor
     ) -> dict[str, torch.Tensor]:
         """One actor-critic step toward `goal_embed` (N, E) from `start` (N,) and one step of D;
         `sequence` (N,) names the replay sequence of each start (D's negatives)."""
         goal_embed = goal_embed.detach()
-        states, _, entropy = self.ac.imagine(wm.rssm, start, goal_embed, self.cfg.horizon)
         with frozen(wm, self.distance):
-            rewards = self.reward(wm, states, goal_embed)
-        metrics = {
-            f"achiever/{k}": v
-            for k, v in self.ac.update(states, entropy, rewards, goal_embed).items()
-        }
+            imagined = self.objective(wm, start, goal_embed)
+        metrics = {f"achiever/{k}": v for k, v in self.ac.update(imagined, goal_embed).items()}
         with torch.no_grad():
-            embeds = wm.embed_head(states.feat().detach())
+            embeds = wm.embed_head(imagined.states.feat().detach())
         metrics.update(self.distance.update(embeds, sequence))
         return metrics

@@ -8,6 +8,7 @@ from __future__ import annotations
 import contextlib
 import copy
 from collections.abc import Iterable, Iterator
+from typing import NamedTuple
 
 import torch
 from torch import nn
@@ -61,6 +62,17 @@ def lambda_returns(
     return torch.stack(out[::-1], 0)
 
 
+class Imagined(NamedTuple):
+    """An imagined rollout scored for the actor: what `ActorCritic.update` steps on."""
+
+    states: State  # (H+1, N): the start and the imagined states
+    rewards: torch.Tensor  # (H, N)
+    returns: torch.Tensor  # (H, N) lambda-returns of states 0..H-1
+    weights: torch.Tensor  # (H, 1) discount of reaching each state
+    entropy: torch.Tensor  # (H, N) the actor's entropy at each step
+    actor_loss: torch.Tensor
+
+
 class ActorCritic(nn.Module):
     """Tanh-mean truncated-normal actor and a critic with a slow target copy."""
 
@@ -94,8 +106,8 @@ class ActorCritic(nn.Module):
     def imagine(
         self, rssm: RSSM, start: State, cond: torch.Tensor | None, horizon: int
     ) -> tuple[State, torch.Tensor, torch.Tensor]:
-        """Roll the actor forward in the (frozen) dynamics; returns states (H+1, N),
-        actions (H, N, A) and the actor's entropy at each step (H, N).
+        """Roll the actor forward in the dynamics; returns states (H+1, N), actions (H, N, A)
+        and the actor's entropy at each step (H, N). Train with the dynamics `frozen`.
 
         The actor sees each state through a stop-gradient, as in Dreamer: the return's gradient
         reaches the actor through its actions and the dynamics, not through its own inputs."""
@@ -106,19 +118,18 @@ class ActorCritic(nn.Module):
             entropies.append(d.entropy().sum(-1))
             return d.rsample()
 
-        with frozen(rssm):
-            states, actions = rssm.imagine(start, policy, horizon)
+        states, actions = rssm.imagine(start, policy, horizon)
         return states, actions, torch.stack(entropies, 0)
 
-    def update(
+    def actor_objective(
         self,
         states: State,
         entropy: torch.Tensor,
         rewards: torch.Tensor,
         cond: torch.Tensor | None,
-    ) -> dict[str, torch.Tensor]:
-        """One actor and one critic step on an imagined rollout whose rewards are differentiable
-        functions of the states (dynamics backprop)."""
+    ) -> Imagined:
+        """The actor's loss on an imagined rollout whose rewards are differentiable functions of
+        the states (dynamics backprop): minus the discounted lambda-returns and entropy bonus."""
         cfg = self.cfg
         feats = states.feat()
         cond_seq = None if cond is None else cond.unsqueeze(0).expand(feats.shape[0], -1, -1)
@@ -127,13 +138,19 @@ class ActorCritic(nn.Module):
         steps = torch.arange(returns.shape[0], device=returns.device, dtype=returns.dtype)
         weights = (cfg.discount**steps).unsqueeze(1)  # discount of reaching each start state
         actor_loss = -(weights * (returns + cfg.actor_entropy * entropy)).mean()
-        actor_ok = optimizer_step(
-            actor_loss, self.actor_opt, self.actor.parameters(), cfg.grad_clip
-        )
+        return Imagined(states, rewards, returns, weights, entropy, actor_loss)
 
-        critic_in = self._inp(feats[:-1].detach(), None if cond_seq is None else cond_seq[:-1])
-        pred = self.critic(critic_in).float().squeeze(-1)
-        critic_loss = 0.5 * (weights * (pred - returns.detach()).pow(2)).mean()
+    def update(self, imagined: Imagined, cond: torch.Tensor | None) -> dict[str, torch.Tensor]:
+        """One actor step on the rollout's loss and one critic step toward its returns."""
+        cfg = self.cfg
+        actor_ok = optimizer_step(
+            imagined.actor_loss, self.actor_opt, self.actor.parameters(), cfg.grad_clip
+        )
+        feats = imagined.states.feat()[:-1].detach()
+        cond_seq = None if cond is None else cond.unsqueeze(0).expand(feats.shape[0], -1, -1)
+        pred = self.critic(self._inp(feats, cond_seq)).float().squeeze(-1)
+        returns = imagined.returns.detach()
+        critic_loss = 0.5 * (imagined.weights * (pred - returns).pow(2)).mean()
         critic_ok = optimizer_step(
             critic_loss, self.critic_opt, self.critic.parameters(), cfg.grad_clip
         )
@@ -142,10 +159,10 @@ class ActorCritic(nn.Module):
         if int(self.updates) % cfg.slow_target_every == 0:
             self.slow_critic.load_state_dict(self.critic.state_dict())
         return {
-            "actor_loss": actor_loss.detach(),
+            "actor_loss": imagined.actor_loss.detach(),
             "critic_loss": critic_loss.detach(),
-            "return": returns.detach().mean(),
-            "reward": rewards.detach().mean(),
-            "entropy": entropy.detach().mean(),
+            "return": returns.mean(),
+            "reward": imagined.rewards.detach().mean(),
+            "entropy": imagined.entropy.detach().mean(),
             "skipped": float(not actor_ok) + float(not critic_ok),
         }

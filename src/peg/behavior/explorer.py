@@ -5,7 +5,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from peg.behavior.actor_critic import ActorCritic, frozen, optimizer_step
+from peg.behavior.actor_critic import ActorCritic, Imagined, frozen, optimizer_step
 from peg.config import BehaviorConfig
 from peg.models.nets import EnsembleMLP
 from peg.models.rssm import State
@@ -54,10 +54,13 @@ class Explorer(nn.Module):
         """Rewards (H, N) for transitions t -> t+1 of an imagined rollout."""
         return self.disagreement.reward(states.feat()[:-1], actions)
 
-    def train_step(self, wm: WorldModel, start: State) -> dict[str, torch.Tensor]:
+    def objective(self, wm: WorldModel, start: State) -> Imagined:
+        """The imagined rollout from `start`, its rewards and the actor's loss (one graph under
+        `--compile`); call it with the world model and the ensemble frozen."""
         states, actions, entropy = self.ac.imagine(wm.rssm, start, None, self.cfg.horizon)
-        with frozen(self.disagreement):
-            rewards = self.reward(states, actions)
-        return {
-            f"explorer/{k}": v for k, v in self.ac.update(states, entropy, rewards, None).items()
-        }
+        return self.ac.actor_objective(states, entropy, self.reward(states, actions), None)
+
+    def train_step(self, wm: WorldModel, start: State) -> dict[str, torch.Tensor]:
+        with frozen(wm, self.disagreement):
+            imagined = self.objective(wm, start)
+        return {f"explorer/{k}": v for k, v in self.ac.update(imagined, None).items()}

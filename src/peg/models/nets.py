@@ -10,18 +10,7 @@ import torch
 from torch import nn
 
 
-class Sequential(nn.Sequential):
-    """`nn.Sequential` whose forward is this project's code, so `torch.compile` traces it
-    (dynamo does not trace frames inside torch.nn itself); parameters and state-dict keys are
-    those of `nn.Sequential`."""
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        for layer in self:
-            x = layer(x)
-        return x
-
-
-def mlp(inp: int, out: int, units: int, layers: int, out_act: bool = False) -> Sequential:
+def mlp(inp: int, out: int, units: int, layers: int, out_act: bool = False) -> nn.Sequential:
     """`layers` hidden ELU layers of `units`, then a linear output (ELU too when `out_act`)."""
     mods: list[nn.Module] = []
     size = inp
@@ -31,7 +20,7 @@ def mlp(inp: int, out: int, units: int, layers: int, out_act: bool = False) -> S
     mods.append(nn.Linear(size, out))
     if out_act:
         mods.append(nn.ELU())
-    return Sequential(*mods)
+    return nn.Sequential(*mods)
 
 
 class LayerNormGRUCell(nn.Module):
