@@ -1,4 +1,4 @@
-"""What-if (not adopted): torch.compile of the explorer's whole imagined rollout, its reward and
+"""What-if (since adopted as `--compile`, see docs/results/speed.md): torch.compile of the explorer's whole imagined rollout, its reward and
 its actor loss as one graph, against eager; forward + backward, `cpu` preset, 400 starts.
 
     OMP_NUM_THREADS=1 .venv/bin/python docs/results/raw/compile_rollout_proto.py [ROUNDS]
