@@ -1,5 +1,6 @@
-"""What-if (since adopted as `--compile`, see docs/results/speed.md): torch.compile of the explorer's whole imagined rollout, its reward and
-its actor loss as one graph, against eager; forward + backward, `cpu` preset, 400 starts.
+"""What-if (since adopted as `--compile`, see docs/results/speed.md): torch.compile of the
+explorer's whole imagined rollout, its reward and its actor loss as one graph, against eager;
+forward + backward, `cpu` preset, 400 starts.
 
     OMP_NUM_THREADS=1 .venv/bin/python docs/results/raw/compile_rollout_proto.py [ROUNDS]
     CPP_WRAPPER=1 ...   (inductor's cpp_wrapper: the graph's launcher in C++ instead of Python)
