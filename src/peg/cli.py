@@ -148,7 +148,10 @@ def cmd_bench(args: Sequence[str]) -> int:
         "--repeats", type=int, default=5, help="timed repetitions (median; update, pickers)"
     )
     parser.add_argument(
-        "--warmup", type=int, default=1, help="untimed updates first (update; --compile needs 3)"
+        "--warmup",
+        type=int,
+        default=1,
+        help="untimed updates first (update; with --compile the first one compiles)",
     )
     ns, rest = parser.parse_known_args(list(args))
     if ns.repeats <= 0:

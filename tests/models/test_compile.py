@@ -16,7 +16,11 @@ from peg.bench import synthetic_batch
 def test_compiled_objectives_match_eager_and_train(debug_cfg, maze, monkeypatch):
     # Inductor draws its own random numbers unless told to call torch's generator.
     monkeypatch.setattr(inductor_config, "fallback_random", True)
+    # compile_objectives turns dynamo's errors into eager fallbacks for the whole process.
+    monkeypatch.setattr(torch._dynamo.config, "suppress_errors", False)
     torch._dynamo.reset()
+    counters = torch._dynamo.utils.counters
+    counters.clear()
     spec = obs_spec(maze)
     eager = Agent(spec, debug_cfg, torch.device("cpu"), "fp32")
     debug_cfg.compile = True
@@ -39,11 +43,14 @@ def test_compiled_objectives_match_eager_and_train(debug_cfg, maze, monkeypatch)
         results.append((achieved.actor_loss, achieved.returns, explored.actor_loss, grad))
     for got, want in zip(results[1], results[0], strict=True):
         torch.testing.assert_close(got.detach(), want.detach(), rtol=1e-4, atol=1e-5)
-    assert torch._dynamo.utils.counters["stats"]["unique_graphs"] >= 2  # really compiled
+    # Really compiled: one whole graph per objective, no graph break.
+    assert counters["stats"]["unique_graphs"] == 2 and not counters["graph_break"]
 
     before = [p.detach().clone() for p in compiled.parameters()]
-    train_metrics = compiled.train_step(batch)
-    assert all(torch.isfinite(torch.tensor(v)) for v in train_metrics.values())
-    assert train_metrics["achiever/skipped"] == 0.0 and train_metrics["explorer/skipped"] == 0.0
+    for _ in range(2):
+        train_metrics = compiled.train_step(batch)
+        assert all(torch.isfinite(torch.tensor(v)) for v in train_metrics.values())
+        assert not any(v for k, v in train_metrics.items() if k.endswith("/skipped"))
+    assert counters["stats"]["unique_graphs"] == 2  # updates do not recompile
     changed = [not torch.equal(a, p) for a, p in zip(before, compiled.parameters(), strict=True)]
     assert sum(changed) > len(changed) // 2
