@@ -21,6 +21,7 @@ def test_compiled_objectives_match_eager_and_train(debug_cfg, maze, monkeypatch)
     torch._dynamo.reset()
     counters = torch._dynamo.utils.counters
     counters.clear()
+    debug_cfg.behavior.horizon = 2  # the graph unrolls the rollout: shorter compiles faster
     spec = obs_spec(maze)
     eager = Agent(spec, debug_cfg, torch.device("cpu"), "fp32")
     debug_cfg.compile = True
