@@ -89,7 +89,11 @@ class ActorCritic(nn.Module):
 
     @staticmethod
     def _inp(feat: torch.Tensor, cond: torch.Tensor | None) -> torch.Tensor:
-        return feat if cond is None else torch.cat([feat, cond], -1)
+        """Features with the condition appended; a (N, C) condition is broadcast over the time
+        axis of (T, N, F) features."""
+        if cond is None:
+            return feat
+        return torch.cat([feat, cond.expand(*feat.shape[:-1], cond.shape[-1])], -1)
 
     def dist(self, feat: torch.Tensor, cond: torch.Tensor | None = None) -> TruncatedNormal:
         mean, std = self.actor(self._inp(feat, cond)).float().chunk(2, -1)
@@ -131,9 +135,7 @@ class ActorCritic(nn.Module):
         """The actor's loss on an imagined rollout whose rewards are differentiable functions of
         the states (dynamics backprop): minus the discounted lambda-returns and entropy bonus."""
         cfg = self.cfg
-        feats = states.feat()
-        cond_seq = None if cond is None else cond.unsqueeze(0).expand(feats.shape[0], -1, -1)
-        values = self.value(feats, cond_seq, slow=True)
+        values = self.value(states.feat(), cond, slow=True)
         returns = lambda_returns(rewards, values, cfg.discount, cfg.lam)
         steps = torch.arange(returns.shape[0], device=returns.device, dtype=returns.dtype)
         weights = (cfg.discount**steps).unsqueeze(1)  # discount of reaching each start state
@@ -147,8 +149,7 @@ class ActorCritic(nn.Module):
             imagined.actor_loss, self.actor_opt, self.actor.parameters(), cfg.grad_clip
         )
         feats = imagined.states.feat()[:-1].detach()
-        cond_seq = None if cond is None else cond.unsqueeze(0).expand(feats.shape[0], -1, -1)
-        pred = self.critic(self._inp(feats, cond_seq)).float().squeeze(-1)
+        pred = self.critic(self._inp(feats, cond)).float().squeeze(-1)
         returns = imagined.returns.detach()
         critic_loss = 0.5 * (imagined.weights * (pred - returns).pow(2)).mean()
         critic_ok = optimizer_step(
