@@ -9,7 +9,8 @@ import numpy as np
 import torch
 
 from peg.behavior.achiever import TemporalDistance
-from peg.behavior.actor_critic import lambda_returns
+from peg.behavior.actor_critic import frozen, lambda_returns
+from peg.behavior.explorer import Disagreement
 from peg.config import BehaviorConfig
 from peg.models.nets import EnsembleMLP, TruncatedNormal
 
@@ -97,9 +98,12 @@ def test_truncated_normal_stays_in_bounds_and_entropy_matches_numeric():
 def test_ensemble_heads_are_independent_mlps():
     ens = EnsembleMLP(heads=3, inp=4, out=2, units=5, layers=2)
     x = torch.randn(7, 4)
-    out = ens(x)
+    out = ens(x)  # one input shared by every head
+    per_head = torch.randn(3, 7, 4)
     assert out.shape == (3, 7, 2)
+    assert torch.allclose(ens(x.expand(3, 7, 4)), out, atol=1e-6)
     for k in range(3):
+        assert torch.allclose(ens(per_head)[k], ens(per_head[k])[k], atol=1e-6)
         h = x
         for i, (w, b) in enumerate(zip(ens.weights, ens.biases, strict=True)):
             h = h @ w[k] + b[k]
@@ -107,3 +111,28 @@ def test_ensemble_heads_are_independent_mlps():
                 h = torch.nn.functional.elu(h)
         assert torch.allclose(out[k], h, atol=1e-5)
     assert not np.allclose(out[0].detach(), out[1].detach())
+
+
+def test_disagreement_reward_in_checkpointed_chunks_matches_the_plain_formula(monkeypatch):
+    torch.manual_seed(0)
+    cfg = BehaviorConfig(ensemble=4, units=8, layers=2)
+    disagreement = Disagreement(feat_size=6, action_dim=2, stoch=5, cfg=cfg)
+    feat = torch.randn(3, 7, 6, requires_grad=True)
+    action = torch.randn(3, 7, 2, requires_grad=True)
+
+    def plain() -> torch.Tensor:
+        preds = disagreement.heads(torch.cat([feat, action], -1).reshape(21, 8))
+        return preds.std(0).mean(-1).reshape(3, 7)
+
+    expected = plain()
+    expected_grads = torch.autograd.grad((expected * torch.arange(7.0)).sum(), [feat, action])
+    # 3 rows per chunk: 21 rows make 7 chunks, each recomputed in the backward pass.
+    monkeypatch.setattr(Disagreement, "CHUNK_ELEMENTS", 4 * 5 * 3)
+    with frozen(disagreement):
+        reward = disagreement.reward(feat, action)
+        grads = torch.autograd.grad((reward * torch.arange(7.0)).sum(), [feat, action])
+    assert torch.allclose(reward, expected, atol=1e-6)  # eps 1e-8 inside the sqrt
+    for got, want in zip(grads, expected_grads, strict=True):
+        assert torch.allclose(got, want, atol=1e-5)
+    with torch.no_grad():
+        assert torch.allclose(disagreement.reward(feat, action), expected, atol=1e-6)

@@ -9,6 +9,7 @@ import torch._inductor.config as inductor_config
 
 from peg.agent import Agent, obs_spec
 from peg.behavior.actor_critic import frozen
+from peg.behavior.explorer import Disagreement
 from peg.bench import synthetic_batch
 
 
@@ -36,12 +37,16 @@ def test_compiled_objectives_match_eager_and_train(debug_cfg, maze, monkeypatch)
         _, post, metrics = agent.wm.loss(batch)
         start = post.detach().map(lambda x: x.reshape(-1, x.shape[-1]))
         goal = metrics["_embed"].detach().reshape(-1, agent.wm.embed_dim)
+        # The disagreement reward in three checkpointed chunks, as at large sizes.
+        rows = -(-debug_cfg.behavior.horizon * start.stoch.shape[0] // 3)
+        chunk = debug_cfg.behavior.ensemble * debug_cfg.model.stoch * rows
+        monkeypatch.setattr(Disagreement, "CHUNK_ELEMENTS", chunk)
         with frozen(agent.wm, agent.achiever.distance, agent.explorer.disagreement):
             achieved = agent.achiever.objective(agent.wm, start, goal)
             explored = agent.explorer.objective(agent.wm, start)
-        achieved.actor_loss.backward()
-        grad = agent.achiever.ac.actor[0].weight.grad.clone()
-        results.append((achieved.actor_loss, achieved.returns, explored.actor_loss, grad))
+        (achieved.actor_loss + explored.actor_loss).backward()
+        grads = [ac.actor[0].weight.grad.clone() for ac in (agent.achiever.ac, agent.explorer.ac)]
+        results.append((achieved.actor_loss, achieved.returns, explored.actor_loss, *grads))
     for got, want in zip(results[1], results[0], strict=True):
         torch.testing.assert_close(got.detach(), want.detach(), rtol=1e-4, atol=1e-5)
     # Really compiled: one whole graph per objective, no graph break.

@@ -1,5 +1,9 @@
 """Small network pieces: MLPs, a LayerNorm GRU cell, a batched ensemble, a truncated normal and
-the conv image encoder and decoder."""
+the conv image encoder and decoder.
+
+ELUs run in place here and in the RSSM: each follows a linear or conv layer, whose backward pass
+does not need its output, so autograd keeps the activation once (ELU's result) instead of twice.
+"""
 
 from __future__ import annotations
 
@@ -15,11 +19,11 @@ def mlp(inp: int, out: int, units: int, layers: int, out_act: bool = False) -> n
     mods: list[nn.Module] = []
     size = inp
     for _ in range(layers):
-        mods += [nn.Linear(size, units), nn.ELU()]
+        mods += [nn.Linear(size, units), nn.ELU(inplace=True)]
         size = units
     mods.append(nn.Linear(size, out))
     if out_act:
-        mods.append(nn.ELU())
+        mods.append(nn.ELU(inplace=True))
     return nn.Sequential(*mods)
 
 
@@ -45,6 +49,8 @@ class EnsembleMLP(nn.Module):
 
     def __init__(self, heads: int, inp: int, out: int, units: int, layers: int) -> None:
         super().__init__()
+        if layers < 1:
+            raise ValueError(f"EnsembleMLP needs at least one hidden layer, got layers={layers}")
         sizes = [inp] + [units] * layers + [out]
         self.weights = nn.ParameterList()
         self.biases = nn.ParameterList()
@@ -58,16 +64,25 @@ class EnsembleMLP(nn.Module):
             )
         self.heads = heads
 
+    def hidden(self, x: torch.Tensor) -> torch.Tensor:
+        """Every layer but the output one: (K, N, units) activations for x (N, inp) shared by
+        all heads, or (K, N, inp)."""
+        w, b = self.weights[0], self.biases[0]
+        if x.dim() == 2:
+            # A shared input goes through all heads' first layers as one (N, inp) x (inp, K *
+            # units) product: no (K, N, inp) copy of x, and one product for its gradient.
+            k, inp, units = w.shape
+            flat = torch.addmm(b.reshape(1, k * units), x, w.permute(1, 0, 2).reshape(inp, -1))
+            x = flat.reshape(-1, k, units).transpose(0, 1)
+        else:
+            x = torch.baddbmm(b, x, w)
+        for w, b in zip(self.weights[1:-1], self.biases[1:-1], strict=True):
+            x = torch.baddbmm(b, nn.functional.elu(x, inplace=True), w)
+        return nn.functional.elu(x, inplace=True)
+
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """x: (N, inp) shared by all heads, or (K, N, inp). Returns (K, N, out)."""
-        if x.dim() == 2:
-            x = x.unsqueeze(0).expand(self.heads, -1, -1)
-        last = len(self.weights) - 1
-        for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
-            x = torch.baddbmm(b, x, w)
-            if i < last:
-                x = nn.functional.elu(x)
-        return x
+        return torch.baddbmm(self.biases[-1], self.hidden(x), self.weights[-1])
 
 
 def sigmoid_std(x: torch.Tensor, min_std: float = 0.1) -> torch.Tensor:
@@ -130,7 +145,7 @@ class ConvEncoder(nn.Module):
         mods: list[nn.Module] = []
         size_in = channels
         for i in range(4):
-            mods += [nn.Conv2d(size_in, depth * 2**i, 4, stride=2), nn.ELU()]
+            mods += [nn.Conv2d(size_in, depth * 2**i, 4, stride=2), nn.ELU(inplace=True)]
             size_in = depth * 2**i
             height, width = (height - 4) // 2 + 1, (width - 4) // 2 + 1
         if height < 1 or width < 1:
@@ -164,7 +179,7 @@ class ConvDecoder(nn.Module):
         for i, k in enumerate(self.KERNELS):
             mods.append(nn.ConvTranspose2d(sizes[i], sizes[i + 1], k, stride=2))
             if i < len(self.KERNELS) - 1:
-                mods.append(nn.ELU())
+                mods.append(nn.ELU(inplace=True))
             side = (side - 1) * 2 + k
         if (side, side) != (height, width):
             raise ValueError(f"the conv decoder produces {side}x{side} images, not {shape}")

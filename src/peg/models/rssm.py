@@ -44,13 +44,13 @@ class RSSM(nn.Module):
     def __init__(self, action_dim: int, embed_dim: int, deter: int, stoch: int, hidden: int):
         super().__init__()
         self.deter_size, self.stoch_size = deter, stoch
-        self.img_in = nn.Sequential(nn.Linear(stoch + action_dim, hidden), nn.ELU())
+        self.img_in = nn.Sequential(nn.Linear(stoch + action_dim, hidden), nn.ELU(inplace=True))
         self.cell = LayerNormGRUCell(hidden, deter)
         self.prior_net = nn.Sequential(
-            nn.Linear(deter, hidden), nn.ELU(), nn.Linear(hidden, 2 * stoch)
+            nn.Linear(deter, hidden), nn.ELU(inplace=True), nn.Linear(hidden, 2 * stoch)
         )
         self.post_net = nn.Sequential(
-            nn.Linear(deter + embed_dim, hidden), nn.ELU(), nn.Linear(hidden, 2 * stoch)
+            nn.Linear(deter + embed_dim, hidden), nn.ELU(inplace=True), nn.Linear(hidden, 2 * stoch)
         )
 
     @property

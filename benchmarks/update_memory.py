@@ -1,0 +1,115 @@
+"""Where one update's memory goes: the bytes each part saves for its backward pass.
+
+    python benchmarks/update_memory.py [--xs | peg bench update flags ...] [--top 8]
+
+Builds the agent and a synthetic batch as `peg bench update` does (`--xs`: the sheeprl XS flags
+of benchmarks/peg_xs_update.py), warms up once, then runs one `Agent.train_step` with an autograd
+saved-tensor hook that records every tensor kept for a backward pass. Each storage is counted
+once, in the part that saved it first (world-model loss, achiever objective, ensemble update,
+explorer objective). The largest saved tensors of each part are listed with the operator that
+saved them. Also prints the process's peak RSS (ru_maxrss) after the update.
+
+Saved tensors are what an autograd graph holds between its forward and backward passes, which
+is what dominates the peak at large batch sizes; temporaries freed within the forward pass are
+not counted (they add to the peak only while they live).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+from collections import defaultdict
+from collections.abc import Callable
+from typing import Any
+
+import torch
+
+from peg.agent import Agent, obs_spec
+from peg.bench import synthetic_batch
+from peg.cli import parse_train_config
+from peg.device import pick_device, resolve_precision
+from peg.envs.registry import make_env
+
+XS_FLAGS = (
+    "--env walker --preset paper --device cpu --batch 16 --seq-len 64 --no-recent-batch "
+    "--model.deter 256 --model.stoch 1024 --model.hidden 256 --model.units 256 "
+    "--model.layers 1 --behavior.units 256 --behavior.layers 1 --behavior.horizon 15 "
+    "--behavior.ensemble 8 --behavior.imagine-starts 0"
+)
+
+
+class SavedBytes:
+    """Counts unique storages saved for backward, by part and by (operator, shape, dtype)."""
+
+    def __init__(self) -> None:
+        self.part = "other"
+        self.seen: set[int] = set()
+        self.by_part: dict[str, int] = defaultdict(int)
+        self.by_kind: dict[str, dict[tuple[str, str], int]] = defaultdict(lambda: defaultdict(int))
+
+    def pack(self, t: torch.Tensor) -> torch.Tensor:
+        storage = t.untyped_storage()
+        key = storage.data_ptr()
+        if key not in self.seen and storage.nbytes() > 0:
+            self.seen.add(key)
+            self.by_part[self.part] += storage.nbytes()
+            op = type(t.grad_fn).__name__ if t.grad_fn is not None else "leaf/input"
+            self.by_kind[self.part][(op, f"{tuple(t.shape)} {t.dtype}")] += storage.nbytes()
+        return t
+
+    def region(self, name: str, fn: Callable[..., Any]) -> Callable[..., Any]:
+        def run(*args: Any, **kwargs: Any) -> Any:
+            outer, self.part = self.part, name
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                self.part = outer
+
+        return run
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--xs", action="store_true", help="sheeprl's XS sizes (see above)")
+    parser.add_argument("--top", type=int, default=8, help="largest saved tensors per part")
+    ns, rest = parser.parse_known_args()
+    cfg = parse_train_config([*(XS_FLAGS.split() if ns.xs else []), *rest])
+    device = pick_device(cfg.device)
+    env = make_env(cfg.env)
+    torch.manual_seed(0)
+    agent = Agent(obs_spec(env), cfg, device, resolve_precision(cfg.precision, device))
+    batch = synthetic_batch(cfg, env, device)
+    agent.train_step(batch)  # warm-up: optimiser states exist before counting
+
+    counter = SavedBytes()
+    parts = {
+        "world model loss": (agent.wm, "loss"),
+        "achiever objective": (agent.achiever, "objective"),
+        "ensemble update": (agent.explorer.disagreement, "update"),
+        "explorer objective": (agent.explorer, "objective"),
+    }
+    for name, (owner, attr) in parts.items():
+        setattr(owner, attr, counter.region(name, getattr(owner, attr)))
+    with torch.autograd.graph.saved_tensors_hooks(counter.pack, lambda t: t):
+        agent.train_step(batch)
+    mib = 2**20
+    print(
+        json.dumps(
+            {
+                "env": cfg.env,
+                "batch": [cfg.batch, cfg.seq_len],
+                "precision": agent.precision,
+                "saved_mib": {k: round(v / mib, 1) for k, v in counter.by_part.items()},
+                "peak_rss_mib": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024),
+            }
+        )
+    )
+    for part, kinds in counter.by_kind.items():
+        print(f"\n{part}: {counter.by_part[part] / mib:.1f} MiB saved")
+        for (op, shape), size in sorted(kinds.items(), key=lambda kv: -kv[1])[: ns.top]:
+            print(f"  {size / mib:9.1f} MiB  {op:28s} {shape}")
+
+
+if __name__ == "__main__":
+    main()
