@@ -5,9 +5,9 @@
 Builds the agent and a synthetic batch as `peg bench update` does (`--xs`: the sheeprl XS flags
 of benchmarks/peg_xs_update.py), warms up once, then runs one `Agent.train_step` with an autograd
 saved-tensor hook that records every tensor kept for a backward pass. Each storage is counted
-once, in the part that saved it first (world-model loss, achiever objective, ensemble update,
-explorer objective). The largest saved tensors of each part are listed with the operator that
-saved them. Also prints the process's peak RSS (ru_maxrss) after the update.
+once while it lives, in the part that saved it first (world-model loss, achiever objective,
+ensemble update, explorer objective). The largest saved tensors of each part are listed with
+the operator that saved them. Also prints the process's peak RSS (ru_maxrss) after the update.
 
 Saved tensors are what an autograd graph holds between its forward and backward passes, which
 is what dominates the peak at large batch sizes; temporaries freed within the forward pass are
@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import json
 import resource
+import weakref
 from collections import defaultdict
 from collections.abc import Callable
 from typing import Any
@@ -40,22 +41,26 @@ XS_FLAGS = (
 
 
 class SavedBytes:
-    """Counts unique storages saved for backward, by part and by (operator, shape, dtype)."""
+    """Counts unique storages saved for backward, by part and by (operator, shape, dtype).
+
+    A storage counts once while any tensor saved on it is alive; an address that the allocator
+    hands out again after the first storage was freed counts anew."""
 
     def __init__(self) -> None:
         self.part = "other"
-        self.seen: set[int] = set()
+        self.live: dict[int, list[weakref.ref]] = {}
         self.by_part: dict[str, int] = defaultdict(int)
         self.by_kind: dict[str, dict[tuple[str, str], int]] = defaultdict(lambda: defaultdict(int))
 
     def pack(self, t: torch.Tensor) -> torch.Tensor:
         storage = t.untyped_storage()
         key = storage.data_ptr()
-        if key not in self.seen and storage.nbytes() > 0:
-            self.seen.add(key)
+        refs = [r for r in self.live.get(key, []) if r() is not None]
+        if not refs and storage.nbytes() > 0:
             self.by_part[self.part] += storage.nbytes()
             op = type(t.grad_fn).__name__ if t.grad_fn is not None else "leaf/input"
             self.by_kind[self.part][(op, f"{tuple(t.shape)} {t.dtype}")] += storage.nbytes()
+        self.live[key] = [*refs, weakref.ref(t)]
         return t
 
     def region(self, name: str, fn: Callable[..., Any]) -> Callable[..., Any]:

@@ -113,26 +113,38 @@ def test_ensemble_heads_are_independent_mlps():
     assert not np.allclose(out[0].detach(), out[1].detach())
 
 
-def test_disagreement_reward_in_checkpointed_chunks_matches_the_plain_formula(monkeypatch):
+def test_disagreement_reward_in_chunks_matches_the_plain_formula(monkeypatch):
     torch.manual_seed(0)
     cfg = BehaviorConfig(ensemble=4, units=8, layers=2)
-    disagreement = Disagreement(feat_size=6, action_dim=2, stoch=5, cfg=cfg)
-    feat = torch.randn(3, 7, 6, requires_grad=True)
-    action = torch.randn(3, 7, 2, requires_grad=True)
+    disagreement = Disagreement(feat_size=6, action_dim=2, stoch=5, cfg=cfg).double()
+    feat = torch.randn(3, 7, 6, dtype=torch.float64, requires_grad=True)
+    action = torch.randn(3, 7, 2, dtype=torch.float64, requires_grad=True)
 
     def plain() -> torch.Tensor:
         preds = disagreement.heads(torch.cat([feat, action], -1).reshape(21, 8))
-        return preds.std(0).mean(-1).reshape(3, 7)
+        return (preds.var(0) + 1e-8).sqrt().mean(-1).reshape(3, 7)
 
+    weights = torch.arange(7.0, dtype=torch.float64)
     expected = plain()
-    expected_grads = torch.autograd.grad((expected * torch.arange(7.0)).sum(), [feat, action])
-    # 3 rows per chunk: 21 rows make 7 chunks, each recomputed in the backward pass.
+    expected_grads = torch.autograd.grad((expected * weights).sum(), [feat, action])
+    # 3 rows per chunk: the 21 rows make 7 chunks.
     monkeypatch.setattr(Disagreement, "CHUNK_ELEMENTS", 4 * 5 * 3)
     with frozen(disagreement):
         reward = disagreement.reward(feat, action)
-        grads = torch.autograd.grad((reward * torch.arange(7.0)).sum(), [feat, action])
-    assert torch.allclose(reward, expected, atol=1e-6)  # eps 1e-8 inside the sqrt
+        grads = torch.autograd.grad((reward * weights).sum(), [feat, action])
+        assert torch.autograd.gradcheck(disagreement.reward, (feat, action))
+    torch.testing.assert_close(reward, expected)
     for got, want in zip(grads, expected_grads, strict=True):
-        assert torch.allclose(got, want, atol=1e-5)
+        torch.testing.assert_close(got, want)
     with torch.no_grad():
-        assert torch.allclose(disagreement.reward(feat, action), expected, atol=1e-6)
+        torch.testing.assert_close(disagreement.reward(feat, action), expected)
+    # Under bf16 autocast (the fast path where the CPU or GPU has bf16): the same reward and
+    # gradient to bf16 precision.
+    disagreement.float()
+    feat32, action32 = (t.detach().float().requires_grad_() for t in (feat, action))
+    with frozen(disagreement), torch.autocast("cpu", dtype=torch.bfloat16):
+        reward = disagreement.reward(feat32, action32)
+    grad = torch.autograd.grad((reward * weights.float()).sum(), feat32)[0]
+    assert reward.dtype == torch.float32 and grad.dtype == torch.float32
+    torch.testing.assert_close(reward, expected.float(), rtol=0.02, atol=0.005)
+    torch.testing.assert_close(grad, expected_grads[0].float(), rtol=0.05, atol=0.005)

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import torch
 from torch import nn
-from torch.utils.checkpoint import checkpoint
 
 from peg.behavior.actor_critic import ActorCritic, Imagined, frozen, optimizer_step
 from peg.config import BehaviorConfig
@@ -25,25 +24,13 @@ class Disagreement(nn.Module):
     def reward(self, feat: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """Intrinsic reward: mean over dimensions of the heads' standard deviation. Gradients
         are for `feat` and `action`: the heads learn in `update`, and the explorer calls this
-        with them frozen.
-
-        The (K, N, stoch) predictions are the largest tensors of an update (K x 15 x N imagined
-        states), so they are made and reduced in chunks of rows and recomputed from the hidden
-        activations in the backward pass (activation checkpointing) instead of being kept."""
+        with them frozen."""
         shape = feat.shape[:-1]
         x = torch.cat([feat, action], -1).reshape(-1, feat.shape[-1] + action.shape[-1])
-        h = self.heads.hidden(x)
-        # Detached: what the recomputation in backward saves must not depend on whether the
-        # heads were frozen when the forward pass ran.
-        w, b = self.heads.weights[-1].detach(), self.heads.biases[-1].detach()
+        pre = self.heads.pre_activation(x)
+        w, b = self.heads.weights[-1], self.heads.biases[-1]
         rows = max(1, self.CHUNK_ELEMENTS // (w.shape[0] * w.shape[-1]))
-        if not torch.is_grad_enabled() or rows >= h.shape[1]:
-            return _head_std(h, w, b).reshape(shape)
-        chunks = [
-            checkpoint(_head_std, h[:, i : i + rows], w, b, use_reentrant=False)
-            for i in range(0, h.shape[1], rows)
-        ]
-        return torch.cat(chunks).reshape(shape)
+        return _HeadStd.apply(pre, w.detach(), b.detach(), rows).reshape(shape)
 
     # Elements of one chunk's (K, rows, stoch) predictions: 4M (16 MiB in float32).
     CHUNK_ELEMENTS = 2**22
@@ -59,12 +46,43 @@ class Disagreement(nn.Module):
         return {"ensemble/loss": loss.detach(), "ensemble/skipped": float(not applied)}
 
 
-def _head_std(h: torch.Tensor, w: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """Mean over output dimensions of the unbiased std over heads of h @ w + b, (K, N, .)."""
-    preds = torch.baddbmm(b, h, w).float()
-    # Written out: torch.std over dim 0 is ~100x slower on CPU.
-    var = (preds - preds.mean(0)).pow(2).sum(0) / (preds.shape[0] - 1)
-    return (var + 1e-8).sqrt().mean(-1)  # eps: finite gradient at var 0
+class _HeadStd(torch.autograd.Function):
+    """r = mean_d std_k(p[k, :, d]) (unbiased) with p = ELU(pre) @ w + b, for pre (K, N, U).
+
+    The (K, N, stoch) predictions are the largest tensors of an update (K heads on every
+    imagined state), so they are made chunk by chunk of rows and never kept: while a chunk's
+    predictions exist, the forward pass also computes dr[n]/dpre[:, n] (the same products the
+    backward pass would need) and keeps only that, (K, N, U) like `pre` itself. The backward
+    pass is then one multiplication. No gradient for w and b (the reward does not train them)."""
+
+    @staticmethod
+    def forward(ctx, pre: torch.Tensor, w: torch.Tensor, b: torch.Tensor, rows: int):
+        heads, count, out_dim = pre.shape[0], pre.shape[1], w.shape[-1]
+        rewards = torch.empty(
+            count, device=pre.device, dtype=torch.promote_types(w.dtype, torch.float32)
+        )
+        jac = torch.empty_like(pre) if ctx.needs_input_grad[0] else None
+        for i in range(0, count, rows):
+            a = pre[:, i : i + rows]
+            preds = torch.baddbmm(b, nn.functional.elu(a), w)
+            preds = preds.to(torch.promote_types(preds.dtype, torch.float32))
+            dev = preds - preds.mean(0)
+            std = (dev.pow(2).sum(0) / (heads - 1) + 1e-8).sqrt()  # eps: finite at var 0
+            rewards[i : i + rows] = std.mean(-1)
+            if jac is not None:
+                d_preds = dev / (std * ((heads - 1) * out_dim))
+                d_h = torch.bmm(d_preds.to(w.dtype), w.transpose(1, 2))
+                # Through the ELU: the kernel autograd itself uses for ELU's backward.
+                torch.ops.aten.elu_backward(
+                    d_h, 1.0, 1.0, 1.0, False, a, grad_input=jac[:, i : i + rows]
+                )
+        ctx.save_for_backward(jac)
+        return rewards
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor):
+        (jac,) = ctx.saved_tensors
+        return jac * grad.to(jac.dtype)[None, :, None], None, None, None
 
 
 class Explorer(nn.Module):

@@ -64,9 +64,9 @@ class EnsembleMLP(nn.Module):
             )
         self.heads = heads
 
-    def hidden(self, x: torch.Tensor) -> torch.Tensor:
-        """Every layer but the output one: (K, N, units) activations for x (N, inp) shared by
-        all heads, or (K, N, inp)."""
+    def pre_activation(self, x: torch.Tensor) -> torch.Tensor:
+        """The last hidden layer before its ELU: (K, N, units), for x (N, inp) shared by all
+        heads, or (K, N, inp)."""
         w, b = self.weights[0], self.biases[0]
         if x.dim() == 2:
             # A shared input goes through all heads' first layers as one (N, inp) x (inp, K *
@@ -78,11 +78,12 @@ class EnsembleMLP(nn.Module):
             x = torch.baddbmm(b, x, w)
         for w, b in zip(self.weights[1:-1], self.biases[1:-1], strict=True):
             x = torch.baddbmm(b, nn.functional.elu(x, inplace=True), w)
-        return nn.functional.elu(x, inplace=True)
+        return x
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """x: (N, inp) shared by all heads, or (K, N, inp). Returns (K, N, out)."""
-        return torch.baddbmm(self.biases[-1], self.hidden(x), self.weights[-1])
+        hidden = nn.functional.elu(self.pre_activation(x), inplace=True)
+        return torch.baddbmm(self.biases[-1], hidden, self.weights[-1])
 
 
 def sigmoid_std(x: torch.Tensor, min_std: float = 0.1) -> torch.Tensor:
