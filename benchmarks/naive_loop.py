@@ -9,7 +9,8 @@ are owed for `--steps` env steps; that part is timed (wall and process CPU secon
 - **peg**: the project as shipped: bf16 autocast where the CPU has it, the ensemble as one batched
   matrix product per layer, `envs` environments stepped in lockstep with batched inference.
 - **naive**: what a direct port does: float32, the ensemble heads evaluated one after another in a
-  Python loop, one environment (one policy call per env step).
+  Python loop, the disagreement reward from all predictions at once, one environment (one
+  policy call per env step).
 
 With one thread (`OMP_NUM_THREADS=1`), CPU seconds per env step are less inflated than
 wall-clock by what else runs on the machine (not immune: see docs/results/speed.md); wall-clock
@@ -27,6 +28,7 @@ from pathlib import Path
 import torch
 from torch import nn
 
+from peg.behavior.explorer import Disagreement
 from peg.cli import parse_train_config
 from peg.models.nets import EnsembleMLP
 from peg.run.trainer import Trainer
@@ -44,6 +46,15 @@ def looped_ensemble_forward(self: EnsembleMLP, x: torch.Tensor) -> torch.Tensor:
                 h = nn.functional.elu(h)
         outs.append(h)
     return torch.stack(outs, 0)
+
+
+def plain_reward(self: Disagreement, feat: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+    """Disagreement.reward as a direct port computes it: every head's prediction for every
+    state at once, then their std (the naive variant); same function."""
+    x = torch.cat([feat, action], -1).reshape(-1, feat.shape[-1] + action.shape[-1])
+    preds = self.heads(x).float()
+    var = (preds - preds.mean(0)).pow(2).sum(0) / (preds.shape[0] - 1)
+    return (var + 1e-8).sqrt().mean(-1).reshape(feat.shape[:-1])
 
 
 def timed_loop(args: list[str], steps: int, logdir: Path) -> dict[str, float]:
@@ -85,13 +96,13 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         results["peg"] = timed_loop(base, ns.steps, Path(tmp) / "peg")
         print(json.dumps({"variant": "peg", **results["peg"]}))
-        original = EnsembleMLP.forward
-        EnsembleMLP.forward = looped_ensemble_forward
+        originals = EnsembleMLP.forward, Disagreement.reward
+        EnsembleMLP.forward, Disagreement.reward = looped_ensemble_forward, plain_reward
         try:
             naive = [*base, "--precision", "fp32", "--envs", "1"]
             results["naive"] = timed_loop(naive, ns.steps, Path(tmp) / "naive")
         finally:
-            EnsembleMLP.forward = original
+            EnsembleMLP.forward, Disagreement.reward = originals
         print(json.dumps({"variant": "naive", **results["naive"]}))
     ratio = results["peg"]["env_steps_per_cpu_s"] / results["naive"]["env_steps_per_cpu_s"]
     results["speedup_cpu_time"] = ratio
