@@ -25,19 +25,13 @@ from collections.abc import Callable
 from typing import Any
 
 import torch
+from peg_xs_update import XS_FLAGS  # this folder is on sys.path when run as a script
 
 from peg.agent import Agent, obs_spec
 from peg.bench import synthetic_batch
 from peg.cli import parse_train_config
 from peg.device import pick_device, resolve_precision
 from peg.envs.registry import make_env
-
-XS_FLAGS = (
-    "--env walker --preset paper --device cpu --batch 16 --seq-len 64 --no-recent-batch "
-    "--model.deter 256 --model.stoch 1024 --model.hidden 256 --model.units 256 "
-    "--model.layers 1 --behavior.units 256 --behavior.layers 1 --behavior.horizon 15 "
-    "--behavior.ensemble 8 --behavior.imagine-starts 0"
-)
 
 
 class SavedBytes:
