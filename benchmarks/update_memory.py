@@ -11,7 +11,10 @@ the operator that saved them. Also prints the process's peak RSS (ru_maxrss) aft
 
 Saved tensors are what an autograd graph holds between its forward and backward passes, which
 is what dominates the peak at large batch sizes; temporaries freed within the forward pass are
-not counted (they add to the peak only while they live).
+not counted there. The same run also tracks every tensor the update creates (a dispatch mode)
+and reports the peak of those alive at once, per part and for the whole update: what an
+allocator that returns freed memory at once would need on top of the parameters, optimiser
+states and batch. The process's RSS is higher: glibc keeps freed memory for reuse.
 """
 
 from __future__ import annotations
@@ -25,7 +28,9 @@ from collections.abc import Callable
 from typing import Any
 
 import torch
-from peg_xs_update import XS_FLAGS  # this folder is on sys.path when run as a script
+from peg_xs_update import XS_FLAGS
+from torch.utils._python_dispatch import TorchDispatchMode
+from torch.utils._pytree import tree_flatten  # this folder is on sys.path when run as a script
 
 from peg.agent import Agent, obs_spec
 from peg.bench import synthetic_batch
@@ -68,6 +73,45 @@ class SavedBytes:
         return run
 
 
+class LiveBytes(TorchDispatchMode):
+    """Bytes of the storages that operators created and that are still referenced, with the
+    peak per part (the part named by `parts.part` when the peak was reached).
+
+    A storage counts while any tensor created on it is alive. Run it under saved-tensor hooks
+    that return the tensor itself (SavedBytes.pack): a graph then keeps the tensor objects
+    that it saved alive, so their storages stay counted until the graph is freed."""
+
+    def __init__(self, parts: SavedBytes) -> None:
+        super().__init__()
+        self.parts = parts
+        self.refs: dict[int, int] = defaultdict(int)
+        self.size: dict[int, int] = {}
+        self.now = 0
+        self.peak_by_part: dict[str, int] = defaultdict(int)
+
+    def _release(self, key: int) -> None:
+        self.refs[key] -= 1
+        if self.refs[key] == 0:
+            self.now -= self.size.pop(key)
+            del self.refs[key]
+
+    def __torch_dispatch__(
+        self, func: Any, types: Any, args: tuple = (), kwargs: dict | None = None
+    ) -> Any:
+        out = func(*args, **(kwargs or {}))
+        for t in tree_flatten(out)[0]:
+            if isinstance(t, torch.Tensor) and t.untyped_storage().data_ptr() != 0:
+                key = t.untyped_storage().data_ptr()
+                if key not in self.size:
+                    self.size[key] = t.untyped_storage().nbytes()
+                    self.now += self.size[key]
+                self.refs[key] += 1
+                weakref.finalize(t, self._release, key)
+        part = self.parts.part
+        self.peak_by_part[part] = max(self.peak_by_part[part], self.now)
+        return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--xs", action="store_true", help="sheeprl's XS sizes (see above)")
@@ -90,7 +134,8 @@ def main() -> None:
     }
     for name, (owner, attr) in parts.items():
         setattr(owner, attr, counter.region(name, getattr(owner, attr)))
-    with torch.autograd.graph.saved_tensors_hooks(counter.pack, lambda t: t):
+    live = LiveBytes(counter)
+    with torch.autograd.graph.saved_tensors_hooks(counter.pack, lambda t: t), live:
         agent.train_step(batch)
     mib = 2**20
     print(
@@ -100,6 +145,8 @@ def main() -> None:
                 "batch": [cfg.batch, cfg.seq_len],
                 "precision": agent.precision,
                 "saved_mib": {k: round(v / mib, 1) for k, v in counter.by_part.items()},
+                "live_peak_mib": {k: round(v / mib, 1) for k, v in live.peak_by_part.items()},
+                "live_peak_update_mib": round(max(live.peak_by_part.values()) / mib, 1),
                 "peak_rss_mib": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024),
             }
         )

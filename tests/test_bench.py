@@ -34,6 +34,7 @@ def test_bench_update_json():
     ):
         assert key in r
     assert r["flops"] > 0 and r["sec_per_update"] > 0
+    assert r["peak_memory_of"] == "process_rss" and r["peak_memory_mib"] > 100  # torch alone
     rate = r[f"{r['precision']}_flops_per_s"]
     assert abs(r["achieved_fraction"] - r["flops"] / rate / r["sec_per_update"]) < 1e-9
 

@@ -3,6 +3,7 @@ environment steps per second."""
 
 from __future__ import annotations
 
+import resource
 import statistics
 import time
 from collections.abc import Callable
@@ -32,6 +33,14 @@ def matmul_rate(device: torch.device, precision: str, size: int = 1024, repeats:
         if i >= 2:
             times.append(time.perf_counter() - start)
     return 2 * size**3 / statistics.median(times)
+
+
+def peak_memory_mib(device: torch.device) -> tuple[float, str]:
+    """The run's peak memory so far and what it is: the CUDA allocator's peak on a GPU, else
+    the process's peak resident set (Linux reports `ru_maxrss` in KiB)."""
+    if device.type == "cuda":
+        return torch.cuda.max_memory_allocated(device) / 2**20, "cuda_allocated"
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, "process_rss"
 
 
 def _sync(device: torch.device) -> None:
@@ -85,6 +94,8 @@ def bench_update(cfg: Config, warmup: int = 1, repeats: int = 5) -> dict[str, An
         _sync(device)
         times.append(time.perf_counter() - start)
         cpu_times.append(time.process_time() - cpu_start)
+    # Read before the FLOP count, whose pass raised the XS peak RSS (docs/results/speed.md).
+    peak_mib, peak_of = peak_memory_mib(device)
     counter = FlopCounterMode(display=False)
     with counter:
         agent.train_step(batch)
@@ -109,6 +120,8 @@ def bench_update(cfg: Config, warmup: int = 1, repeats: int = 5) -> dict[str, An
         "bf16_flops_per_s": rates["bf16"],
         "flop_floor_s": flops / rates[precision],
         "achieved_fraction": (flops / rates[precision]) / sec,
+        "peak_memory_mib": peak_mib,
+        "peak_memory_of": peak_of,
     }
 
 

@@ -83,6 +83,10 @@ class BehaviorConfig:
     """Heads of the Plan2Explore disagreement ensemble."""
     ensemble_lr: float = 3e-4
     """Learning rate of the disagreement ensemble."""
+    recompute_rollouts: bool = False
+    """Keep only each imagined step's state for the backward pass and run the step again there
+    (activation checkpointing): the same gradients with less memory, for one more rollout
+    forward pass per update (docs/results/speed.md has the measured cost)."""
 
 
 @dataclass
@@ -242,7 +246,16 @@ class Config:
 # Fields that may differ between the saved config and a resumed run without --force-config.
 # `logdir`: a run directory that was moved or copied is still the same run.
 RESUMABLE_CHANGES = frozenset(
-    {"steps", "force_config", "progress", "device", "max_faults", "logdir", "compile"}
+    {
+        "steps",
+        "force_config",
+        "progress",
+        "device",
+        "max_faults",
+        "logdir",
+        "compile",
+        "behavior.recompute_rollouts",
+    }
 )
 
 METHODS: dict[str, tuple[str, str]] = {

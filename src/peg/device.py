@@ -62,5 +62,12 @@ def compile_objectives(*behaviours: nn.Module) -> None:
     loss) as one graph, in place; parameters and checkpoints are unchanged. A graph that fails
     to compile runs eagerly."""
     torch._dynamo.config.suppress_errors = True
+    # With recomputed rollouts, the actor's entropy leaves each checkpointed step through a
+    # list (ActorCritic.imagine); the compiled backward recomputes without Python side effects.
+    in_graph_side_effects = torch._dynamo.config.patch(
+        skip_fwd_side_effects_in_bwd_under_checkpoint=True
+    )
     for behaviour in behaviours:
-        behaviour.objective = torch.compile(behaviour.objective, dynamic=False)
+        behaviour.objective = in_graph_side_effects(
+            torch.compile(behaviour.objective, dynamic=False)
+        )

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import pytest
 import torch
 
 from peg.behavior.actor_critic import frozen
@@ -79,3 +80,38 @@ def test_actor_sees_imagined_states_through_a_stop_gradient(agent, batch):
     assert start.deter.grad is None and start.stoch.grad is None
     states.deter[-1].sum().backward()
     assert start.deter.grad is not None and start.deter.grad.abs().sum() > 0
+
+
+def _objective_and_grads(agent, batch, behaviour: str, recompute: bool):
+    """One behaviour's actor loss, its actor gradients and the bytes its graph saved."""
+    torch.manual_seed(3)
+    _, post, metrics = agent.wm.loss(batch)
+    start = post.detach().map(lambda x: x.reshape(-1, x.shape[-1]))
+    goal = metrics["_embed"].detach().reshape(-1, agent.wm.embed_dim)
+    owner = getattr(agent, behaviour)
+    owner.ac.cfg.recompute_rollouts = recompute
+    saved: list[int] = []
+
+    def pack(t: torch.Tensor) -> torch.Tensor:
+        saved.append(t.untyped_storage().nbytes())
+        return t
+
+    others = agent.achiever.distance if behaviour == "achiever" else agent.explorer.disagreement
+    with frozen(agent.wm, others), torch.autograd.graph.saved_tensors_hooks(pack, lambda t: t):
+        if behaviour == "achiever":
+            imagined = owner.objective(agent.wm, start, goal)
+        else:
+            imagined = owner.objective(agent.wm, start)
+    actor = owner.ac.actor
+    grads = torch.autograd.grad(imagined.actor_loss, list(actor.parameters()))
+    return imagined.actor_loss.detach(), grads, sum(saved)
+
+
+@pytest.mark.parametrize("behaviour", ["achiever", "explorer"])
+def test_recomputed_rollouts_give_the_same_gradients_from_less_saved(agent, batch, behaviour):
+    loss, grads, saved = _objective_and_grads(agent, batch, behaviour, recompute=False)
+    loss_r, grads_r, saved_r = _objective_and_grads(agent, batch, behaviour, recompute=True)
+    torch.testing.assert_close(loss_r, loss)
+    for g_r, g in zip(grads_r, grads, strict=True):
+        torch.testing.assert_close(g_r, g)
+    assert saved_r < 0.6 * saved

@@ -6,6 +6,7 @@ import copy
 import math
 
 import numpy as np
+import pytest
 import torch
 
 from peg.behavior.achiever import TemporalDistance
@@ -95,13 +96,14 @@ def test_truncated_normal_stays_in_bounds_and_entropy_matches_numeric():
     assert torch.allclose(d.entropy(), numeric, atol=1e-3)
 
 
-def test_ensemble_heads_are_independent_mlps():
-    ens = EnsembleMLP(heads=3, inp=4, out=2, units=5, layers=2)
-    x = torch.randn(7, 4)
+@pytest.mark.parametrize("inp", [4, 6], ids=["per-head-products", "one-shared-product"])
+def test_ensemble_heads_are_independent_mlps(inp):
+    ens = EnsembleMLP(heads=3, inp=inp, out=2, units=5, layers=2)
+    x = torch.randn(7, inp)
     out = ens(x)  # one input shared by every head
-    per_head = torch.randn(3, 7, 4)
+    per_head = torch.randn(3, 7, inp)
     assert out.shape == (3, 7, 2)
-    assert torch.allclose(ens(x.expand(3, 7, 4)), out, atol=1e-6)
+    assert torch.allclose(ens(x.expand(3, 7, inp)), out, atol=1e-6)
     for k in range(3):
         assert torch.allclose(ens(per_head)[k], ens(per_head[k])[k], atol=1e-6)
         h = x

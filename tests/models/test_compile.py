@@ -1,5 +1,5 @@
 """`compile = True`: each behaviour's objective is one compiled graph that computes what the
-eager one does, and an update with it trains."""
+eager one does (rollouts kept or recomputed), and an update with it trains."""
 
 from __future__ import annotations
 
@@ -14,15 +14,20 @@ from peg.bench import synthetic_batch
 
 
 @pytest.mark.slow
-def test_compiled_objectives_match_eager_and_train(debug_cfg, maze, monkeypatch):
-    # Inductor draws its own random numbers unless told to call torch's generator.
-    monkeypatch.setattr(inductor_config, "fallback_random", True)
-    # compile_objectives turns dynamo's errors into eager fallbacks for the whole process.
-    monkeypatch.setattr(torch._dynamo.config, "suppress_errors", False)
+@pytest.mark.parametrize("recompute", [False, True], ids=["kept", "recomputed"])
+def test_compiled_objectives_match_eager_and_train(debug_cfg, maze, monkeypatch, recompute):
+    # Inductor draws its own random numbers unless told to call torch's generator. (A
+    # monkeypatched inductor setting does not survive its undo: the config module deletes it.)
+    with inductor_config.patch(fallback_random=True):
+        _check_compiled(debug_cfg, maze, monkeypatch, recompute)
+
+
+def _check_compiled(debug_cfg, maze, monkeypatch, recompute: bool) -> None:
     torch._dynamo.reset()
     counters = torch._dynamo.utils.counters
     counters.clear()
     debug_cfg.behavior.horizon = 2  # the graph unrolls the rollout: shorter compiles faster
+    debug_cfg.behavior.recompute_rollouts = recompute
     spec = obs_spec(maze)
     eager = Agent(spec, debug_cfg, torch.device("cpu"), "fp32")
     debug_cfg.compile = True

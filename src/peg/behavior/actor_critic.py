@@ -7,29 +7,21 @@ from __future__ import annotations
 
 import contextlib
 import copy
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable
 from typing import NamedTuple
 
 import torch
 from torch import nn
 
 from peg.config import BehaviorConfig
-from peg.models.nets import TruncatedNormal, mlp, sigmoid_std
+from peg.models.nets import TruncatedNormal, mlp, requires_grad_flags, sigmoid_std
 from peg.models.rssm import RSSM, State
 
 
-@contextlib.contextmanager
-def frozen(*modules: nn.Module) -> Iterator[None]:
+def frozen(*modules: nn.Module) -> contextlib.AbstractContextManager[None]:
     """Stop gradients into the modules' parameters (they still pass gradients to their inputs)."""
     params = [p for m in modules for p in m.parameters()]
-    flags = [p.requires_grad for p in params]
-    for p in params:
-        p.requires_grad_(False)
-    try:
-        yield
-    finally:
-        for p, flag in zip(params, flags, strict=True):
-            p.requires_grad_(flag)
+    return requires_grad_flags(params, [False] * len(params))
 
 
 def optimizer_step(
@@ -119,10 +111,12 @@ class ActorCritic(nn.Module):
 
         def policy(feat: torch.Tensor) -> torch.Tensor:
             d = self.dist(feat.detach(), cond)
+            # With `recompute_rollouts` the backward pass runs this again; those appends go to
+            # a list that is already stacked below and are never read.
             entropies.append(d.entropy().sum(-1))
             return d.rsample()
 
-        states, actions = rssm.imagine(start, policy, horizon)
+        states, actions = rssm.imagine(start, policy, horizon, self.cfg.recompute_rollouts)
         return states, actions, torch.stack(entropies, 0)
 
     def actor_objective(

@@ -7,11 +7,26 @@ does not need its output, so autograd keeps the activation once (ELU's result) i
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import math
+from collections.abc import Iterator, Sequence
 
 import torch
 from torch import nn
+
+
+@contextlib.contextmanager
+def requires_grad_flags(params: Sequence[nn.Parameter], flags: Sequence[bool]) -> Iterator[None]:
+    """Set each parameter's `requires_grad` to its flag; the previous flags return on exit."""
+    before = [p.requires_grad for p in params]
+    for p, flag in zip(params, flags, strict=True):
+        p.requires_grad_(flag)
+    try:
+        yield
+    finally:
+        for p, flag in zip(params, before, strict=True):
+            p.requires_grad_(flag)
 
 
 def mlp(inp: int, out: int, units: int, layers: int, out_act: bool = False) -> nn.Sequential:
@@ -68,14 +83,16 @@ class EnsembleMLP(nn.Module):
         """The last hidden layer before its ELU: (K, N, units), for x (N, inp) shared by all
         heads, or (K, N, inp)."""
         w, b = self.weights[0], self.biases[0]
-        if x.dim() == 2:
-            # A shared input goes through all heads' first layers as one (N, inp) x (inp, K *
-            # units) product: no (K, N, inp) copy of x, and one product for its gradient.
-            k, inp, units = w.shape
+        k, inp, units = w.shape
+        if x.dim() == 2 and inp > units:
+            # A wide shared input goes through all heads' first layers as one (N, inp) x (inp,
+            # K * units) product: its gradient is one product too, where per-head products
+            # would make a (K, N, inp) gradient and sum it. With inp <= units the per-head
+            # products are faster (their output is contiguous): docs/results/speed.md.
             flat = torch.addmm(b.reshape(1, k * units), x, w.permute(1, 0, 2).reshape(inp, -1))
             x = flat.reshape(-1, k, units).transpose(0, 1)
         else:
-            x = torch.baddbmm(b, x, w)
+            x = torch.baddbmm(b, x.expand(k, *x.shape[-2:]), w)
         for w, b in zip(self.weights[1:-1], self.biases[1:-1], strict=True):
             x = torch.baddbmm(b, nn.functional.elu(x, inplace=True), w)
         return x

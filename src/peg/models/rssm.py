@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass
 
 import torch
 from torch import nn
+from torch.utils.checkpoint import checkpoint
 
-from peg.models.nets import LayerNormGRUCell, sigmoid_std
+from peg.models.nets import LayerNormGRUCell, requires_grad_flags, sigmoid_std
 
 
 @dataclass
@@ -69,8 +71,13 @@ class RSSM(nn.Module):
 
     def img_step(self, prev: State, action: torch.Tensor, sample: bool = True) -> State:
         """One prior step: the next state imagined from the previous state and an action."""
-        x = self.img_in(torch.cat([prev.stoch, action], -1))
-        deter = self.cell(x, prev.deter).float()
+        return self._prior(prev.stoch, prev.deter, action, sample)
+
+    def _prior(
+        self, stoch: torch.Tensor, deter: torch.Tensor, action: torch.Tensor, sample: bool
+    ) -> State:
+        x = self.img_in(torch.cat([stoch, action], -1))
+        deter = self.cell(x, deter).float()
         return self._dist_state(self.prior_net(deter), deter, sample)
 
     def obs_step(
@@ -96,20 +103,52 @@ class RSSM(nn.Module):
             state = post
         return State.stack(posts, 1), State.stack(priors, 1)
 
-    def imagine(self, start: State, policy, horizon: int) -> tuple[State, torch.Tensor]:
+    def imagine(
+        self, start: State, policy, horizon: int, recompute: bool = False
+    ) -> tuple[State, torch.Tensor]:
         """Roll `policy(feat) -> action` forward for `horizon` prior steps.
 
         Returns the states (horizon + 1, N, ...) including the start, and the actions
-        (horizon, N, A) taken from states 0..horizon-1.
+        (horizon, N, A) taken from states 0..horizon-1. With `recompute` (and gradients on),
+        each step keeps only its input state for the backward pass and runs again there
+        (activation checkpointing, same random draws): less memory, one more forward pass.
         """
         states, actions = [start], []
         state = start
         for _ in range(horizon):
-            action = policy(state.feat())
-            state = self.img_step(state, action)
+            if recompute and torch.is_grad_enabled():
+                # A compiled graph fixes the flags when it is traced; eager needs the contexts.
+                contexts = {} if torch.compiler.is_compiling() else {"context_fn": self._contexts}
+                *tensors, action = checkpoint(
+                    self._policy_step,
+                    policy,
+                    state.stoch,
+                    state.deter,
+                    use_reentrant=False,
+                    **contexts,
+                )
+            else:
+                *tensors, action = self._policy_step(policy, state.stoch, state.deter)
+            state = State(*tensors)
             states.append(state)
             actions.append(action)
         return State.stack(states, 0), torch.stack(actions, 0)
+
+    def _contexts(self) -> tuple[contextlib.AbstractContextManager[None], ...]:
+        """(forward, recompute) contexts for `checkpoint`: the recomputation sees this model's
+        `requires_grad` flags as they were in the forward pass (e.g. `frozen` by the caller),
+        whatever they are when the backward pass runs, so it saves the same tensors."""
+        params = list(self.parameters())
+        flags = [p.requires_grad for p in params]
+        return contextlib.nullcontext(), requires_grad_flags(params, flags)
+
+    def _policy_step(
+        self, policy, stoch: torch.Tensor, deter: torch.Tensor
+    ) -> tuple[torch.Tensor, ...]:
+        """One imagined step as a function of tensors (what `checkpoint` recomputes)."""
+        action = policy(torch.cat([stoch, deter], -1))
+        state = self._prior(stoch, deter, action, sample=True)
+        return state.stoch, state.deter, state.mean, state.std, action
 
 
 def kl_normal(mean_a, std_a, mean_b, std_b) -> torch.Tensor:
