@@ -14,30 +14,34 @@ from peg.models.nets import LayerNormGRUCell, requires_grad_flags, sigmoid_std
 
 @dataclass
 class State:
-    """An RSSM state; every tensor has the same leading batch shape."""
+    """An RSSM state; every tensor has the same leading batch shape. `mean` and `std`, the
+    distribution `stoch` was drawn from, are None in imagined rollouts (nothing reads them
+    there, and stacked over the horizon they would be the rollout's largest tensors)."""
 
     stoch: torch.Tensor
     deter: torch.Tensor
-    mean: torch.Tensor
-    std: torch.Tensor
+    mean: torch.Tensor | None = None
+    std: torch.Tensor | None = None
 
     def feat(self) -> torch.Tensor:
         return torch.cat([self.stoch, self.deter], -1)
 
     def detach(self) -> State:
-        return State(*(t.detach() for t in (self.stoch, self.deter, self.mean, self.std)))
+        return self.map(torch.Tensor.detach)
 
     def map(self, fn) -> State:
-        return State(fn(self.stoch), fn(self.deter), fn(self.mean), fn(self.std))
+        stats = (None if t is None else fn(t) for t in (self.mean, self.std))
+        return State(fn(self.stoch), fn(self.deter), *stats)
 
     @staticmethod
     def stack(states: list[State], dim: int) -> State:
-        return State(
-            *(
-                torch.stack([getattr(s, k) for s in states], dim)
-                for k in ("stoch", "deter", "mean", "std")
-            )
-        )
+        """Stacked states; `mean` and `std` only where every state has them."""
+
+        def field(name: str) -> torch.Tensor | None:
+            parts = [getattr(s, name) for s in states]
+            return None if any(p is None for p in parts) else torch.stack(parts, dim)
+
+        return State(*(field(k) for k in ("stoch", "deter", "mean", "std")))
 
 
 class RSSM(nn.Module):
@@ -108,18 +112,19 @@ class RSSM(nn.Module):
     ) -> tuple[State, torch.Tensor]:
         """Roll `policy(feat) -> action` forward for `horizon` prior steps.
 
-        Returns the states (horizon + 1, N, ...) including the start, and the actions
-        (horizon, N, A) taken from states 0..horizon-1. With `recompute` (and gradients on),
-        each step keeps only its input state for the backward pass and runs again there
-        (activation checkpointing, same random draws): less memory, one more forward pass.
+        Returns the states (horizon + 1, N, ...) including the start, without `mean` and
+        `std`, and the actions (horizon, N, A) taken from states 0..horizon-1. With `recompute`
+        (and gradients on), each step keeps only its input state for the backward pass and runs
+        again there (activation checkpointing, same random draws): less memory, one more
+        forward pass.
         """
-        states, actions = [start], []
-        state = start
+        state = State(start.stoch, start.deter)
+        states, actions = [state], []
         for _ in range(horizon):
             if recompute and torch.is_grad_enabled():
                 # A compiled graph fixes the flags when it is traced; eager needs the contexts.
                 contexts = {} if torch.compiler.is_compiling() else {"context_fn": self._contexts}
-                *tensors, action = checkpoint(
+                stoch, deter, action = checkpoint(
                     self._policy_step,
                     policy,
                     state.stoch,
@@ -128,8 +133,8 @@ class RSSM(nn.Module):
                     **contexts,
                 )
             else:
-                *tensors, action = self._policy_step(policy, state.stoch, state.deter)
-            state = State(*tensors)
+                stoch, deter, action = self._policy_step(policy, state.stoch, state.deter)
+            state = State(stoch, deter)
             states.append(state)
             actions.append(action)
         return State.stack(states, 0), torch.stack(actions, 0)
@@ -148,7 +153,7 @@ class RSSM(nn.Module):
         """One imagined step as a function of tensors (what `checkpoint` recomputes)."""
         action = policy(torch.cat([stoch, deter], -1))
         state = self._prior(stoch, deter, action, sample=True)
-        return state.stoch, state.deter, state.mean, state.std, action
+        return state.stoch, state.deter, action
 
 
 def kl_normal(mean_a, std_a, mean_b, std_b) -> torch.Tensor:
