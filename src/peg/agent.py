@@ -92,7 +92,7 @@ class Agent(nn.Module):
             metrics.update(self.explorer.train_step(self.wm, start))
         metrics["wm/loss"] = wm_loss.detach()
         metrics["wm/skipped"] = float(not wm_ok)
-        return {k: float(v) for k, v in metrics.items()}
+        return _as_floats(metrics)
 
     # ----------------------------------------------------------------------------- acting
     def initial(self, batch: int) -> PolicyState:
@@ -164,3 +164,13 @@ class Agent(nn.Module):
         self.load_state_dict(state["modules"])
         for k, opt in self.optimizers().items():
             opt.load_state_dict(state["optimizers"][k])
+
+
+def _as_floats(metrics: dict[str, torch.Tensor | float]) -> dict[str, float]:
+    """Scalar metrics as Python floats, in order; the tensors reach the host in one copy (one
+    wait on the device instead of one per metric)."""
+    tensors = {k: v for k, v in metrics.items() if isinstance(v, torch.Tensor)}
+    # float64 holds every float dtype exactly: the same values as float(v) one by one.
+    host = torch.stack([v.double() for v in tensors.values()]).tolist() if tensors else []
+    values = dict(zip(tensors, host, strict=True))
+    return {k: values[k] if k in values else float(v) for k, v in metrics.items()}

@@ -60,14 +60,13 @@ def autocast(device: torch.device, precision: str) -> contextlib.AbstractContext
 def compile_objectives(*behaviours: nn.Module) -> None:
     """`torch.compile` each behaviour's `objective` (its imagined rollout, rewards and actor
     loss) as one graph, in place; parameters and checkpoints are unchanged. A graph that fails
-    to compile runs eagerly."""
-    torch._dynamo.config.suppress_errors = True
-    # With recomputed rollouts, the actor's entropy leaves each checkpointed step through a
-    # list (ActorCritic.imagine); the compiled backward recomputes without Python side effects.
-    in_graph_side_effects = torch._dynamo.config.patch(
-        skip_fwd_side_effects_in_bwd_under_checkpoint=True
+    to compile runs eagerly. The dynamo settings below hold only while an objective runs."""
+    settings = torch._dynamo.config.patch(
+        # A graph that fails to compile falls back to eager instead of raising.
+        suppress_errors=True,
+        # With recomputed rollouts, the actor's entropy leaves each checkpointed step through a
+        # list (ActorCritic.imagine); the compiled backward recomputes without side effects.
+        skip_fwd_side_effects_in_bwd_under_checkpoint=True,
     )
     for behaviour in behaviours:
-        behaviour.objective = in_graph_side_effects(
-            torch.compile(behaviour.objective, dynamic=False)
-        )
+        behaviour.objective = settings(torch.compile(behaviour.objective, dynamic=False))

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import torch
 
+from peg.agent import _as_floats
 from peg.behavior.achiever import TemporalDistance
 from peg.behavior.actor_critic import frozen, lambda_returns
 from peg.behavior.explorer import Disagreement
@@ -150,3 +151,16 @@ def test_disagreement_reward_in_chunks_matches_the_plain_formula(monkeypatch):
     assert reward.dtype == torch.float32 and grad.dtype == torch.float32
     torch.testing.assert_close(reward, expected.float(), rtol=0.02, atol=0.005)
     torch.testing.assert_close(grad, expected_grads[0].float(), rtol=0.05, atol=0.005)
+
+
+def test_update_metrics_reach_the_host_as_the_same_floats():
+    metrics = {
+        "loss": torch.tensor(0.1),
+        "skipped": 1.0,
+        "entropy": torch.tensor(3.3, dtype=torch.bfloat16),
+        "kl": torch.tensor(1e-9, dtype=torch.float64),
+    }
+    floats = _as_floats(metrics)
+    assert list(floats) == list(metrics)
+    assert floats == {k: float(v) for k, v in metrics.items()}
+    assert all(type(v) is float for v in floats.values())

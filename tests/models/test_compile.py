@@ -63,5 +63,6 @@ def _check_compiled(debug_cfg, maze, monkeypatch, recompute: bool) -> None:
         assert all(torch.isfinite(torch.tensor(v)) for v in train_metrics.values())
         assert not any(v for k, v in train_metrics.items() if k.endswith("/skipped"))
     assert counters["stats"]["unique_graphs"] == 2  # updates do not recompile
+    assert not torch._dynamo.config.suppress_errors  # set only while an objective runs
     changed = [not torch.equal(a, p) for a, p in zip(before, compiled.parameters(), strict=True)]
     assert sum(changed) > len(changed) // 2
