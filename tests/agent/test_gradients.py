@@ -5,6 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
+from peg.agent import Agent, obs_spec
 from peg.behavior.actor_critic import frozen
 
 
@@ -107,10 +108,16 @@ def _objective_and_grads(agent, batch, behaviour: str, recompute: bool):
     return imagined.actor_loss.detach(), grads, sum(saved)
 
 
+@pytest.mark.parametrize("precision", ["fp32", "bf16"])
 @pytest.mark.parametrize("behaviour", ["achiever", "explorer"])
-def test_recomputed_rollouts_give_the_same_gradients_from_less_saved(agent, batch, behaviour):
-    loss, grads, saved = _objective_and_grads(agent, batch, behaviour, recompute=False)
-    loss_r, grads_r, saved_r = _objective_and_grads(agent, batch, behaviour, recompute=True)
+def test_recomputed_rollouts_give_the_same_gradients_from_less_saved(
+    debug_cfg, maze, batch, behaviour, precision
+):
+    # The recomputation repeats the forward pass's autocast state and random draws.
+    agent = Agent(obs_spec(maze), debug_cfg, torch.device("cpu"), precision)
+    with agent.autocast():
+        loss, grads, saved = _objective_and_grads(agent, batch, behaviour, recompute=False)
+        loss_r, grads_r, saved_r = _objective_and_grads(agent, batch, behaviour, recompute=True)
     torch.testing.assert_close(loss_r, loss)
     for g_r, g in zip(grads_r, grads, strict=True):
         torch.testing.assert_close(g_r, g)
