@@ -75,13 +75,8 @@ class RSSM(nn.Module):
 
     def img_step(self, prev: State, action: torch.Tensor, sample: bool = True) -> State:
         """One prior step: the next state imagined from the previous state and an action."""
-        return self._prior(prev.stoch, prev.deter, action, sample)
-
-    def _prior(
-        self, stoch: torch.Tensor, deter: torch.Tensor, action: torch.Tensor, sample: bool
-    ) -> State:
-        x = self.img_in(torch.cat([stoch, action], -1))
-        deter = self.cell(x, deter).float()
+        x = self.img_in(torch.cat([prev.stoch, action], -1))
+        deter = self.cell(x, prev.deter).float()
         return self._dist_state(self.prior_net(deter), deter, sample)
 
     def obs_step(
@@ -152,7 +147,7 @@ class RSSM(nn.Module):
     ) -> tuple[torch.Tensor, ...]:
         """One imagined step as a function of tensors (what `checkpoint` recomputes)."""
         action = policy(torch.cat([stoch, deter], -1))
-        state = self._prior(stoch, deter, action, sample=True)
+        state = self.img_step(State(stoch, deter), action)
         return state.stoch, state.deter, action
 
 
