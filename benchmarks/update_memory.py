@@ -28,9 +28,9 @@ from collections.abc import Callable
 from typing import Any
 
 import torch
-from peg_xs_update import XS_FLAGS
+from peg_xs_update import XS_FLAGS  # this folder is on sys.path when run as a script
 from torch.utils._python_dispatch import TorchDispatchMode
-from torch.utils._pytree import tree_flatten  # this folder is on sys.path when run as a script
+from torch.utils._pytree import tree_flatten
 
 from peg.agent import Agent, obs_spec
 from peg.bench import synthetic_batch
@@ -100,13 +100,17 @@ class LiveBytes(TorchDispatchMode):
     ) -> Any:
         out = func(*args, **(kwargs or {}))
         for t in tree_flatten(out)[0]:
-            if isinstance(t, torch.Tensor) and t.untyped_storage().data_ptr() != 0:
-                key = t.untyped_storage().data_ptr()
-                if key not in self.size:
-                    self.size[key] = t.untyped_storage().nbytes()
-                    self.now += self.size[key]
-                self.refs[key] += 1
-                weakref.finalize(t, self._release, key)
+            if not isinstance(t, torch.Tensor):
+                continue
+            storage = t.untyped_storage()
+            key = storage.data_ptr()
+            if key == 0:
+                continue
+            if key not in self.size:
+                self.size[key] = storage.nbytes()
+                self.now += self.size[key]
+            self.refs[key] += 1
+            weakref.finalize(t, self._release, key)
         part = self.parts.part
         self.peak_by_part[part] = max(self.peak_by_part[part], self.now)
         return out
