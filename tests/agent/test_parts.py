@@ -116,9 +116,15 @@ def test_ensemble_heads_are_independent_mlps(inp):
     assert not np.allclose(out[0].detach(), out[1].detach())
 
 
-def test_disagreement_reward_in_chunks_matches_the_plain_formula(monkeypatch):
+@pytest.mark.parametrize(
+    ("units", "layers"),
+    [(8, 2), (4, 2), (8, 1)],
+    ids=["per-head-first-layer", "shared-first-layer", "one-layer"],
+)
+def test_disagreement_reward_in_chunks_matches_the_plain_formula(monkeypatch, units, layers):
     torch.manual_seed(0)
-    cfg = BehaviorConfig(ensemble=4, units=8, layers=2)
+    # The input is 8 wide: units 4 take the shared first-layer product, 8 the per-head one.
+    cfg = BehaviorConfig(ensemble=4, units=units, layers=layers)
     disagreement = Disagreement(feat_size=6, action_dim=2, stoch=5, cfg=cfg).double()
     feat = torch.randn(3, 7, 6, dtype=torch.float64, requires_grad=True)
     action = torch.randn(3, 7, 2, dtype=torch.float64, requires_grad=True)
@@ -131,7 +137,7 @@ def test_disagreement_reward_in_chunks_matches_the_plain_formula(monkeypatch):
     expected = plain()
     expected_grads = torch.autograd.grad((expected * weights).sum(), [feat, action])
     # 3 rows per chunk: the 21 rows make 7 chunks.
-    monkeypatch.setattr(Disagreement, "CHUNK_ELEMENTS", 4 * 5 * 3)
+    monkeypatch.setattr(Disagreement, "CHUNK_ELEMENTS", 4 * (units * layers + 5) * 3)
     with frozen(disagreement):
         reward = disagreement.reward(feat, action)
         grads = torch.autograd.grad((reward * weights).sum(), [feat, action])

@@ -42,9 +42,10 @@ def _check_compiled(debug_cfg, maze, monkeypatch, recompute: bool) -> None:
         _, post, metrics = agent.wm.loss(batch)
         start = post.detach().map(lambda x: x.reshape(-1, x.shape[-1]))
         goal = metrics["_embed"].detach().reshape(-1, agent.wm.embed_dim)
-        # The disagreement reward in three checkpointed chunks, as at large sizes.
+        # The disagreement reward in three chunks, as at large sizes.
         rows = -(-debug_cfg.behavior.horizon * start.stoch.shape[0] // 3)
-        chunk = debug_cfg.behavior.ensemble * debug_cfg.model.stoch * rows
+        b = debug_cfg.behavior
+        chunk = b.ensemble * (b.units * b.layers + debug_cfg.model.stoch) * rows
         monkeypatch.setattr(Disagreement, "CHUNK_ELEMENTS", chunk)
         with frozen(agent.wm, agent.achiever.distance, agent.explorer.disagreement):
             achieved = agent.achiever.objective(agent.wm, start, goal)

@@ -27,12 +27,12 @@ class Disagreement(nn.Module):
         with them frozen."""
         shape = feat.shape[:-1]
         x = torch.cat([feat, action], -1).reshape(-1, feat.shape[-1] + action.shape[-1])
-        pre = self.heads.pre_activation(x)
-        w, b = self.heads.weights[-1], self.heads.biases[-1]
-        rows = max(1, self.CHUNK_ELEMENTS // (w.shape[0] * w.shape[-1]))
-        return _HeadStd.apply(pre, w.detach(), b.detach(), rows).reshape(shape)
+        width = self.cfg.units * self.cfg.layers + self.heads.weights[-1].shape[-1]
+        rows = max(1, self.CHUNK_ELEMENTS // (self.cfg.ensemble * width))
+        return _HeadStd.apply(x, self.heads, rows).reshape(shape)
 
-    # Elements of one chunk's (K, rows, stoch) predictions: 4M (16 MiB in float32).
+    # Elements of one chunk's activations, (K, rows, units) per layer and (K, rows, stoch)
+    # predictions: 4M (16 MiB in float32).
     CHUNK_ELEMENTS = 2**22
 
     def update(
@@ -46,43 +46,35 @@ class Disagreement(nn.Module):
         return {"ensemble/loss": loss.detach(), "ensemble/skipped": float(not applied)}
 
 
-class _HeadStd(torch.autograd.Function):
-    """r = mean_d std_k(p[k, :, d]) (unbiased) with p = ELU(pre) @ w + b, for pre (K, N, U).
+def _head_std(preds: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """mean_d std_k(preds[k, :, d]) (unbiased) for preds (K, rows, D), and its gradient."""
+    heads, out_dim = preds.shape[0], preds.shape[-1]
+    preds = preds.to(torch.promote_types(preds.dtype, torch.float32))
+    dev = preds - preds.mean(0)
+    std = (dev.pow(2).sum(0) / (heads - 1) + 1e-8).sqrt()  # eps: finite at var 0
+    return std.mean(-1), dev / (std * ((heads - 1) * out_dim))
 
-    The (K, N, stoch) predictions are the largest tensors of an update (K heads on every
-    imagined state), so they are made chunk by chunk of rows and never kept: while a chunk's
-    predictions exist, the forward pass also computes dr[n]/dpre[:, n] (the same products the
-    backward pass would need) and keeps only that, (K, N, U) like `pre` itself. The backward
-    pass is then one multiplication. No gradient for w and b (the reward does not train them)."""
+
+class _HeadStd(torch.autograd.Function):
+    """The disagreement reward of x (N, inp) under the ensemble, with its gradient for x.
+
+    The heads' activations on every imagined state are the largest tensors of an update (K x N
+    x units per layer, K x N x stoch predictions), so they are made chunk by chunk of rows and
+    never kept: while a chunk exists, the forward pass also computes dr[n]/dx[n] (the products
+    the backward pass would need) and keeps only that, (N, inp) like x itself. The backward
+    pass is then one multiplication. No gradient for the heads (the reward does not train
+    them)."""
 
     @staticmethod
-    def forward(ctx, pre: torch.Tensor, w: torch.Tensor, b: torch.Tensor, rows: int):
-        heads, count, out_dim = pre.shape[0], pre.shape[1], w.shape[-1]
-        rewards = torch.empty(
-            count, device=pre.device, dtype=torch.promote_types(w.dtype, torch.float32)
-        )
-        jac = torch.empty_like(pre) if ctx.needs_input_grad[0] else None
-        for i in range(0, count, rows):
-            a = pre[:, i : i + rows]
-            preds = torch.baddbmm(b, nn.functional.elu(a), w)
-            preds = preds.to(torch.promote_types(preds.dtype, torch.float32))
-            dev = preds - preds.mean(0)
-            std = (dev.pow(2).sum(0) / (heads - 1) + 1e-8).sqrt()  # eps: finite at var 0
-            rewards[i : i + rows] = std.mean(-1)
-            if jac is not None:
-                d_preds = dev / (std * ((heads - 1) * out_dim))
-                d_h = torch.bmm(d_preds.to(w.dtype), w.transpose(1, 2))
-                # Through the ELU: the kernel autograd itself uses for ELU's backward.
-                torch.ops.aten.elu_backward(
-                    d_h, 1.0, 1.0, 1.0, False, a, grad_input=jac[:, i : i + rows]
-                )
+    def forward(ctx, x: torch.Tensor, heads: EnsembleMLP, rows: int):
+        rewards, jac = heads.rows_with_input_grad(x, rows, _head_std, ctx.needs_input_grad[0])
         ctx.save_for_backward(jac)
         return rewards
 
     @staticmethod
     def backward(ctx, grad: torch.Tensor):
         (jac,) = ctx.saved_tensors
-        return jac * grad.to(jac.dtype)[None, :, None], None, None, None
+        return jac * grad.to(jac.dtype)[:, None], None, None
 
 
 class Explorer(nn.Module):

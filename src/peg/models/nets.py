@@ -10,7 +10,7 @@ from __future__ import annotations
 import contextlib
 import itertools
 import math
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 
 import torch
 from torch import nn
@@ -59,6 +59,10 @@ class LayerNormGRUCell(nn.Module):
         return update * cand + (1.0 - update) * h
 
 
+RowScore = Callable[[torch.Tensor], tuple[torch.Tensor, torch.Tensor]]
+"""(K, rows, out) outputs -> (rows,) scores and their gradient for the outputs (K, rows, out)."""
+
+
 class EnsembleMLP(nn.Module):
     """K independent MLPs evaluated with one batched matrix product per layer."""
 
@@ -79,8 +83,8 @@ class EnsembleMLP(nn.Module):
             )
         self.heads = heads
 
-    def pre_activation(self, x: torch.Tensor) -> torch.Tensor:
-        """The last hidden layer before its ELU: (K, N, units), for x (N, inp) shared by all
+    def hidden(self, x: torch.Tensor) -> list[torch.Tensor]:
+        """Each hidden layer's output after its ELU, (K, N, units), for x (N, inp) shared by all
         heads, or (K, N, inp)."""
         w, b = self.weights[0], self.biases[0]
         k, inp, units = w.shape
@@ -89,18 +93,58 @@ class EnsembleMLP(nn.Module):
             # K * units) product: its gradient is one product too, where per-head products
             # would make a (K, N, inp) gradient and sum it. With inp <= units the per-head
             # products are faster (their output is contiguous): docs/results/speed.md.
-            flat = torch.addmm(b.reshape(1, k * units), x, w.permute(1, 0, 2).reshape(inp, -1))
-            x = flat.reshape(-1, k, units).transpose(0, 1)
+            flat = torch.addmm(b.reshape(1, k * units), x, self._shared_first_weight())
+            h = flat.reshape(-1, k, units).transpose(0, 1)
         else:
-            x = torch.baddbmm(b, x.expand(k, *x.shape[-2:]), w)
+            h = torch.baddbmm(b, x.expand(k, *x.shape[-2:]), w)
+        outs = [nn.functional.elu(h, inplace=True)]
         for w, b in zip(self.weights[1:-1], self.biases[1:-1], strict=True):
-            x = torch.baddbmm(b, nn.functional.elu(x, inplace=True), w)
-        return x
+            outs.append(nn.functional.elu(torch.baddbmm(b, outs[-1], w), inplace=True))
+        return outs
+
+    def _shared_first_weight(self) -> torch.Tensor:
+        """The first layer's weights as one (inp, K * units) matrix."""
+        w = self.weights[0]
+        return w.permute(1, 0, 2).reshape(w.shape[1], -1)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """x: (N, inp) shared by all heads, or (K, N, inp). Returns (K, N, out)."""
-        hidden = nn.functional.elu(self.pre_activation(x), inplace=True)
-        return torch.baddbmm(self.biases[-1], hidden, self.weights[-1])
+        return torch.baddbmm(self.biases[-1], self.hidden(x)[-1], self.weights[-1])
+
+    def rows_with_input_grad(
+        self, x: torch.Tensor, rows: int, score: RowScore, input_grad: bool
+    ) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """A score of each row's K outputs, (N,), and, when `input_grad`, its gradient for the
+        shared input x (N, inp), `rows` rows at a time.
+
+        `score` maps one chunk's outputs (K, rows, out) to the scores (rows,) and their
+        gradient for the outputs. The backward pass through the layers is written out here, so
+        only one chunk's activations ever exist: the (K, N, units) layers of all N rows, which
+        autograd would keep, are never made. Call it without autograd (the weights get no
+        gradient)."""
+        n = x.shape[0]
+        scores = torch.empty(n, device=x.device, dtype=torch.promote_types(x.dtype, torch.float32))
+        grad = torch.empty_like(x) if input_grad else None
+        for i in range(0, n, rows):
+            hidden = self.hidden(x[i : i + rows])
+            out = torch.baddbmm(self.biases[-1], hidden[-1], self.weights[-1])
+            value, d_out = score(out)
+            scores[i : i + rows] = value
+            if grad is None:
+                continue
+            g = torch.bmm(d_out.to(out.dtype), self.weights[-1].transpose(1, 2))
+            for layer in range(len(hidden) - 1, -1, -1):
+                # ELU's backward from its output (alpha 1: dy/dx = y + 1 where y < 0).
+                g = torch.ops.aten.elu_backward(g, 1.0, 1.0, 1.0, True, hidden[layer])
+                if layer:
+                    g = torch.bmm(g, self.weights[layer].transpose(1, 2))
+            k, count, units = g.shape
+            if self.weights[0].shape[1] > units:
+                flat = g.transpose(0, 1).reshape(count, k * units)
+                grad[i : i + rows] = flat @ self._shared_first_weight().T
+            else:
+                grad[i : i + rows] = torch.bmm(g, self.weights[0].transpose(1, 2)).sum(0)
+        return scores, grad
 
 
 def sigmoid_std(x: torch.Tensor, min_std: float = 0.1) -> torch.Tensor:
