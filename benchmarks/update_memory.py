@@ -12,9 +12,10 @@ the operator that saved them. Also prints the process's peak RSS (ru_maxrss) aft
 Saved tensors are what an autograd graph holds between its forward and backward passes, which
 is what dominates the peak at large batch sizes; temporaries freed within the forward pass are
 not counted there. The same run also tracks every tensor the update creates (a dispatch mode)
-and reports the peak of those alive at once, per part and for the whole update: what an
-allocator that returns freed memory at once would need on top of the parameters, optimiser
-states and batch. The process's RSS is higher: glibc keeps freed memory for reuse.
+and reports the peak of those alive at once, per part and for the whole update, with the
+largest storages alive at that moment and the operator that made each: what an allocator that
+returns freed memory at once would need on top of the parameters, optimiser states and batch.
+The process's RSS is higher: glibc keeps freed memory for reuse.
 """
 
 from __future__ import annotations
@@ -86,14 +87,21 @@ class LiveBytes(TorchDispatchMode):
         self.parts = parts
         self.refs: dict[int, int] = defaultdict(int)
         self.size: dict[int, int] = {}
+        self.made_by: dict[int, str] = {}
         self.now = 0
+        self.peak = 0
         self.peak_by_part: dict[str, int] = defaultdict(int)
+        self.at_peak: list[tuple[int, str]] = []  # (bytes, what) of the live storages
+
+    def largest_at_peak(self, top: int) -> list[tuple[int, str]]:
+        """The `top` largest storages alive when the update's peak was reached."""
+        return sorted(self.at_peak, reverse=True)[:top]
 
     def _release(self, key: int) -> None:
         self.refs[key] -= 1
         if self.refs[key] == 0:
             self.now -= self.size.pop(key)
-            del self.refs[key]
+            del self.refs[key], self.made_by[key]
 
     def __torch_dispatch__(
         self, func: Any, types: Any, args: tuple = (), kwargs: dict | None = None
@@ -108,11 +116,15 @@ class LiveBytes(TorchDispatchMode):
                 continue
             if key not in self.size:
                 self.size[key] = storage.nbytes()
+                self.made_by[key] = f"{func.__name__:28s} {tuple(t.shape)} {t.dtype}"
                 self.now += self.size[key]
             self.refs[key] += 1
             weakref.finalize(t, self._release, key)
         part = self.parts.part
         self.peak_by_part[part] = max(self.peak_by_part[part], self.now)
+        if self.now > self.peak:
+            self.peak = self.now
+            self.at_peak = [(self.size[k], self.made_by[k]) for k in self.size]
         return out
 
 
@@ -155,6 +167,9 @@ def main() -> None:
             }
         )
     )
+    print(f"\nalive at the update's peak ({live.peak / mib:.1f} MiB), the largest:")
+    for size, what in live.largest_at_peak(ns.top):
+        print(f"  {size / mib:9.1f} MiB  {what}")
     for part, kinds in counter.by_kind.items():
         print(f"\n{part}: {counter.by_part[part] / mib:.1f} MiB saved")
         for (op, shape), size in sorted(kinds.items(), key=lambda kv: -kv[1])[: ns.top]:
