@@ -38,15 +38,20 @@ def main() -> int:
     parser.add_argument("--repeats", type=int, default=5, help="timed updates (median)")
     ns, rest = parser.parse_known_args()
 
+    from sheeprl_update import rss_mib  # the same reading as sheeprl's side (no sheeprl import)
+
     from peg.agent import Agent
     from peg.bench import bench_update
     from peg.cli import parse_train_config
 
     cfg = parse_train_config([*XS_FLAGS.split(), "--precision", ns.precision, *rest])
     calls: list[tuple[float, float]] = []
+    rss_before_first_update: list[float] = []
     original = Agent.train_step
 
     def timed(self, batch):
+        if not calls:
+            rss_before_first_update.append(rss_mib())
         start, cpu_start = time.perf_counter(), time.process_time()
         out = original(self, batch)
         calls.append((time.perf_counter() - start, time.process_time() - cpu_start))
@@ -60,6 +65,7 @@ def main() -> int:
         flags=XS_FLAGS,
         cpu_sec_per_update=statistics.median(cpu),
         cpu_sec_per_update_all=cpu,
+        rss_mib_before_first_update=rss_before_first_update[0],
         peak_rss_mib=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
     )
     print(json.dumps(result))
