@@ -21,12 +21,13 @@ class Disagreement(nn.Module):
         self.heads = EnsembleMLP(cfg.ensemble, feat_size + action_dim, stoch, cfg.units, cfg.layers)
         self.opt = torch.optim.Adam(self.heads.parameters(), cfg.ensemble_lr, eps=1e-5)
 
-    def reward(self, feat: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        """Intrinsic reward: mean over dimensions of the heads' standard deviation. Gradients
-        are for `feat` and `action`: the heads learn in `update`, and the explorer calls this
-        with them frozen."""
-        shape = feat.shape[:-1]
-        x = torch.cat([feat, action], -1).reshape(-1, feat.shape[-1] + action.shape[-1])
+    def reward(self, *inputs: torch.Tensor) -> torch.Tensor:
+        """Intrinsic reward of transitions given as the parts of (features, action), e.g.
+        (feat, action) or (stoch, deter, action), concatenated along the last dimension: the
+        mean over dimensions of the heads' standard deviation. Gradients are for the inputs:
+        the heads learn in `update`, and the explorer calls this with them frozen."""
+        shape = inputs[0].shape[:-1]
+        x = torch.cat(inputs, -1).reshape(shape.numel(), -1)
         width = self.cfg.units * self.cfg.layers + self.heads.weights[-1].shape[-1]
         rows = max(1, self.CHUNK_ELEMENTS // (self.cfg.ensemble * width))
         return _HeadStd.apply(x, self.heads, rows).reshape(shape)
@@ -88,7 +89,9 @@ class Explorer(nn.Module):
 
     def reward(self, states: State, actions: torch.Tensor) -> torch.Tensor:
         """Rewards (H, N) for transitions t -> t+1 of an imagined rollout."""
-        return self.disagreement.reward(states.feat()[:-1], actions)
+        # The parts, not feat()[:-1]: the backward pass then slices each part's gradient
+        # instead of making a (H+1, N, feat) one.
+        return self.disagreement.reward(states.stoch[:-1], states.deter[:-1], actions)
 
     def objective(self, wm: WorldModel, start: State) -> Imagined:
         """The imagined rollout from `start`, its rewards and the actor's loss (one graph under
