@@ -87,12 +87,8 @@ class EnsembleMLP(nn.Module):
         """Each hidden layer's output after its ELU, (K, N, units), for x (N, inp) shared by all
         heads, or (K, N, inp)."""
         w, b = self.weights[0], self.biases[0]
-        k, inp, units = w.shape
-        if x.dim() == 2 and inp > units:
-            # A wide shared input goes through all heads' first layers as one (N, inp) x (inp,
-            # K * units) product: its gradient is one product too, where per-head products
-            # would make a (K, N, inp) gradient and sum it. With inp <= units the per-head
-            # products are faster (their output is contiguous): docs/results/speed.md.
+        k, _, units = w.shape
+        if self._shares_first_product(x):
             flat = torch.addmm(b.reshape(1, k * units), x, self._shared_first_weight())
             h = flat.reshape(-1, k, units).transpose(0, 1)
         else:
@@ -101,6 +97,15 @@ class EnsembleMLP(nn.Module):
         for w, b in zip(self.weights[1:-1], self.biases[1:-1], strict=True):
             outs.append(nn.functional.elu(torch.baddbmm(b, outs[-1], w), inplace=True))
         return outs
+
+    def _shares_first_product(self, x: torch.Tensor) -> bool:
+        """Whether x goes through all heads' first layers as one (N, inp) x (inp, K * units)
+        product: for a shared input wider than the hidden layer. Its gradient is one product
+        too, where per-head products would make a (K, N, inp) gradient and sum it. With
+        inp <= units the per-head products are faster (their output is contiguous):
+        docs/results/speed.md."""
+        _, inp, units = self.weights[0].shape
+        return x.dim() == 2 and inp > units
 
     def _shared_first_weight(self) -> torch.Tensor:
         """The first layer's weights as one (inp, K * units) matrix."""
@@ -138,8 +143,8 @@ class EnsembleMLP(nn.Module):
                 g = torch.ops.aten.elu_backward(g, 1.0, 1.0, 1.0, True, hidden[layer])
                 if layer:
                     g = torch.bmm(g, self.weights[layer].transpose(1, 2))
-            k, count, units = g.shape
-            if self.weights[0].shape[1] > units:
+            if self._shares_first_product(x):
+                k, count, units = g.shape
                 flat = g.transpose(0, 1).reshape(count, k * units)
                 grad[i : i + rows] = flat @ self._shared_first_weight().T
             else:
