@@ -28,9 +28,7 @@ class Disagreement(nn.Module):
         the heads learn in `update`, and the explorer calls this with them frozen."""
         shape = inputs[0].shape[:-1]
         x = torch.cat(inputs, -1).reshape(shape.numel(), -1)
-        width = self.cfg.units * self.cfg.layers + self.heads.weights[-1].shape[-1]
-        rows = max(1, self.CHUNK_ELEMENTS // (self.cfg.ensemble * width))
-        return _HeadStd.apply(x, self.heads, rows).reshape(shape)
+        return _HeadStd.apply(x, self.heads, self.CHUNK_ELEMENTS).reshape(shape)
 
     # Elements of one chunk's activations, (K, rows, units) per layer and (K, rows, stoch)
     # predictions: 4M (16 MiB in float32).
@@ -67,8 +65,10 @@ class _HeadStd(torch.autograd.Function):
     them)."""
 
     @staticmethod
-    def forward(ctx, x: torch.Tensor, heads: EnsembleMLP, rows: int):
-        rewards, jac = heads.rows_with_input_grad(x, rows, _head_std, ctx.needs_input_grad[0])
+    def forward(ctx, x: torch.Tensor, heads: EnsembleMLP, chunk_elements: int):
+        rewards, jac = heads.rows_with_input_grad(
+            x, chunk_elements, _head_std, ctx.needs_input_grad[0]
+        )
         ctx.save_for_backward(jac)
         return rewards
 

@@ -86,10 +86,17 @@ class EnsembleMLP(nn.Module):
     def hidden(self, x: torch.Tensor) -> list[torch.Tensor]:
         """Each hidden layer's output after its ELU, (K, N, units), for x (N, inp) shared by all
         heads, or (K, N, inp)."""
+        return self._hidden(
+            x, self._shared_first_weight() if self._shares_first_product(x) else None
+        )
+
+    def _hidden(self, x: torch.Tensor, shared_first: torch.Tensor | None) -> list[torch.Tensor]:
+        """`hidden`, with the first layer as one product by `shared_first` (from
+        `_shared_first_weight`) when given, else as per-head products."""
         w, b = self.weights[0], self.biases[0]
         k, _, units = w.shape
-        if self._shares_first_product(x):
-            flat = torch.addmm(b.reshape(1, k * units), x, self._shared_first_weight())
+        if shared_first is not None:
+            flat = torch.addmm(b.reshape(1, k * units), x, shared_first)
             h = flat.reshape(-1, k, units).transpose(0, 1)
         else:
             h = torch.baddbmm(b, x.expand(k, *x.shape[-2:]), w)
@@ -117,10 +124,11 @@ class EnsembleMLP(nn.Module):
         return torch.baddbmm(self.biases[-1], self.hidden(x)[-1], self.weights[-1])
 
     def rows_with_input_grad(
-        self, x: torch.Tensor, rows: int, score: RowScore, input_grad: bool
+        self, x: torch.Tensor, chunk_elements: int, score: RowScore, input_grad: bool
     ) -> tuple[torch.Tensor, torch.Tensor | None]:
         """A score of each row's K outputs, (N,), and, when `input_grad`, its gradient for the
-        shared input x (N, inp), `rows` rows at a time.
+        shared input x (N, inp), a chunk of rows at a time: as many rows as keep the chunk's
+        activations (every layer's outputs, all heads) within `chunk_elements`.
 
         `score` maps one chunk's outputs (K, rows, out) to the scores (rows,) and their
         gradient for the outputs. The backward pass through the layers is written out here, so
@@ -128,10 +136,12 @@ class EnsembleMLP(nn.Module):
         autograd would keep, are never made. Call it without autograd (the weights get no
         gradient)."""
         n = x.shape[0]
+        rows = max(1, chunk_elements // (self.heads * sum(w.shape[-1] for w in self.weights)))
+        shared_first = self._shared_first_weight() if self._shares_first_product(x) else None
         scores = torch.empty(n, device=x.device, dtype=torch.promote_types(x.dtype, torch.float32))
         grad = torch.empty_like(x) if input_grad else None
         for i in range(0, n, rows):
-            hidden = self.hidden(x[i : i + rows])
+            hidden = self._hidden(x[i : i + rows], shared_first)
             out = torch.baddbmm(self.biases[-1], hidden[-1], self.weights[-1])
             value, d_out = score(out)
             scores[i : i + rows] = value
@@ -143,10 +153,9 @@ class EnsembleMLP(nn.Module):
                 g = torch.ops.aten.elu_backward(g, 1.0, 1.0, 1.0, True, hidden[layer])
                 if layer:
                     g = torch.bmm(g, self.weights[layer].transpose(1, 2))
-            if self._shares_first_product(x):
+            if shared_first is not None:
                 k, count, units = g.shape
-                flat = g.transpose(0, 1).reshape(count, k * units)
-                grad[i : i + rows] = flat @ self._shared_first_weight().T
+                grad[i : i + rows] = g.transpose(0, 1).reshape(count, k * units) @ shared_first.T
             else:
                 grad[i : i + rows] = torch.bmm(g, self.weights[0].transpose(1, 2)).sum(0)
         return scores, grad
