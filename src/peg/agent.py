@@ -9,13 +9,13 @@ import torch
 from torch import nn
 
 from peg.behavior.achiever import Achiever
-from peg.behavior.actor_critic import optimizer_step
 from peg.behavior.explorer import Explorer
 from peg.config import Config
 from peg.device import autocast, compile_objectives
 from peg.envs.base import GoalEnv
 from peg.models.rssm import State
 from peg.models.world_model import ObsSpec, WorldModel
+from peg.optim import adam, load_optimizer_state, optimizer_step
 
 
 def obs_spec(env: GoalEnv) -> ObsSpec:
@@ -52,9 +52,7 @@ class Agent(nn.Module):
         if cfg.compile:
             compile_objectives(self.achiever, self.explorer)
         m = cfg.model
-        self.wm_opt = torch.optim.AdamW(
-            self.wm.parameters(), m.lr, eps=m.eps, weight_decay=m.weight_decay
-        )
+        self.wm_opt = adam(self.wm.parameters(), m.lr, eps=m.eps, weight_decay=m.weight_decay)
 
     def autocast(self):
         return autocast(self.device, self.precision)
@@ -71,15 +69,17 @@ class Agent(nn.Module):
         start = post.map(lambda x: x.reshape(-1, x.shape[-1]))
         flat_embed = embed.detach().reshape(-1, embed.shape[-1])
         count = flat_embed.shape[0]
-        # Which replay sequence each start comes from (D's negatives pair different ones).
-        sequence = torch.arange(embed.shape[0], device=flat_embed.device)
-        sequence = sequence.repeat_interleave(embed.shape[1])
+        # Which replay sequence each start comes from (D's negatives pair different ones). It is
+        # made on the host, where D draws its pairs, so that nothing here waits on the device.
+        sequence = torch.arange(embed.shape[0]).repeat_interleave(embed.shape[1])
         # Training goals: embeddings of other states of the same batch, shuffled.
         goals = flat_embed[torch.randperm(count, device=flat_embed.device)]
         starts = self.cfg.behavior.imagine_starts
         if 0 < starts < count:
-            keep = torch.randperm(count, device=flat_embed.device)[:starts]
-            start, goals, sequence = start.map(lambda x: x[keep]), goals[keep], sequence[keep]
+            keep = torch.randperm(count)[:starts]
+            sequence = sequence[keep]
+            keep = keep.to(flat_embed.device)
+            start, goals = start.map(lambda x: x[keep]), goals[keep]
         with self.autocast():
             metrics = dict(wm_metrics)
             metrics.update(self.achiever.train_step(self.wm, start, goals, sequence))
@@ -91,7 +91,7 @@ class Agent(nn.Module):
             )
             metrics.update(self.explorer.train_step(self.wm, start))
         metrics["wm/loss"] = wm_loss.detach()
-        metrics["wm/skipped"] = float(not wm_ok)
+        metrics["wm/skipped"] = (~wm_ok).float()
         return _as_floats(metrics)
 
     # ----------------------------------------------------------------------------- acting
@@ -122,17 +122,25 @@ class Agent(nn.Module):
 
     @torch.no_grad()
     def act(
-        self, latent: State, goal_embed: torch.Tensor | None, achiever: torch.Tensor, sample: bool
+        self,
+        latent: State,
+        goal_embed: torch.Tensor | None,
+        achiever: torch.Tensor | np.ndarray,
+        sample: bool,
     ) -> torch.Tensor:
-        """Actions (N, A): the achiever's where `achiever` (N,) is true, else the explorer's."""
+        """Actions (N, A): the achiever's where the host mask `achiever` (N,) is true, else the
+        explorer's. The rows are split on the host: a device mask would make the device wait."""
         feat = latent.feat()
-        achiever = achiever.to(self.device)
+        achiever = torch.as_tensor(achiever, dtype=torch.bool)
         with self.autocast():
             out = torch.empty(feat.shape[0], self.spec.action_dim, device=self.device)
-            if achiever.any():
-                out[achiever] = self.achiever.ac.act(feat[achiever], goal_embed[achiever], sample)
-            if (~achiever).any():
-                out[~achiever] = self.explorer.ac.act(feat[~achiever], None, sample)
+            for rows, ac, cond in (
+                (achiever, self.achiever.ac, goal_embed),
+                (~achiever, self.explorer.ac, None),
+            ):
+                if rows.any():
+                    idx = rows.nonzero().squeeze(1).to(self.device)
+                    out[idx] = ac.act(feat[idx], None if cond is None else cond[idx], sample)
         return out
 
     @torch.no_grad()
@@ -163,7 +171,7 @@ class Agent(nn.Module):
     def load_full_state(self, state: dict) -> None:
         self.load_state_dict(state["modules"])
         for k, opt in self.optimizers().items():
-            opt.load_state_dict(state["optimizers"][k])
+            load_optimizer_state(opt, state["optimizers"][k])
 
 
 def _as_floats(metrics: dict[str, torch.Tensor | float]) -> dict[str, float]:

@@ -7,11 +7,12 @@ from typing import NamedTuple
 import torch
 from torch import nn
 
-from peg.behavior.actor_critic import ActorCritic, Imagined, frozen, optimizer_step
+from peg.behavior.actor_critic import ActorCritic, Imagined, frozen
 from peg.config import BehaviorConfig
 from peg.models.nets import mlp
 from peg.models.rssm import State
 from peg.models.world_model import WorldModel
+from peg.optim import adam, optimizer_step
 
 
 class Pairs(NamedTuple):
@@ -34,7 +35,7 @@ class TemporalDistance(nn.Module):
         super().__init__()
         self.cfg = cfg
         self.net = mlp(2 * embed_dim, 1, cfg.units, cfg.layers)
-        self.opt = torch.optim.Adam(self.net.parameters(), cfg.td_lr, eps=1e-5)
+        self.opt = adam(self.net.parameters(), cfg.td_lr, eps=1e-5)
 
     def forward(self, x: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
         return self.net(torch.cat([x, goal], -1)).float().squeeze(-1)
@@ -46,8 +47,9 @@ class TemporalDistance(nn.Module):
     def pairs(
         self, length: int, sequence: torch.Tensor, generator: torch.Generator | None = None
     ) -> tuple[Pairs, Pairs | None]:
-        """Training pairs over imagined rollouts of `length` states; `sequence` (N,) names the
-        replay sequence each rollout started from.
+        """Training pairs over imagined rollouts of `length` states; `sequence` (N,), a host
+        tensor, names the replay sequence each rollout started from. The pairs are drawn on the
+        host and copied to D's device, which never waits for the device.
 
         Positives: (i, b) -> (j, b), drawn uniformly from the pairs i <= j of one rollout,
         labelled (j - i) / horizon. Negatives: states of rollouts started from different replay
@@ -56,7 +58,6 @@ class TemporalDistance(nn.Module):
         """
         cfg = self.cfg
         dev = self.net[0].weight.device
-        sequence = sequence.cpu()
         rollouts = sequence.shape[0]
         grid = torch.triu_indices(length, length)  # every (i, j) with i <= j
         pick = torch.randint(0, grid.shape[1], (cfg.td_positives,), generator=generator)
@@ -93,7 +94,7 @@ class TemporalDistance(nn.Module):
                 pred = self(embeds[pairs.cur_t, pairs.cur_b], embeds[pairs.goal_t, pairs.goal_b])
                 loss = loss + (pred - pairs.labels).pow(2).mean()
         applied = optimizer_step(loss, self.opt, self.net.parameters(), self.cfg.grad_clip)
-        return {"td/loss": loss.detach(), "td/skipped": float(not applied)}
+        return {"td/loss": loss.detach(), "td/skipped": (~applied).float()}
 
 
 class Achiever(nn.Module):

@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import contextlib
 import copy
-from collections.abc import Iterable
 from typing import NamedTuple
 
 import torch
@@ -16,29 +15,13 @@ from torch import nn
 from peg.config import BehaviorConfig
 from peg.models.nets import TruncatedNormal, mlp, requires_grad_flags, sigmoid_std
 from peg.models.rssm import RSSM, State
+from peg.optim import adam, optimizer_step
 
 
 def frozen(*modules: nn.Module) -> contextlib.AbstractContextManager[None]:
     """Stop gradients into the modules' parameters (they still pass gradients to their inputs)."""
     params = [p for m in modules for p in m.parameters()]
     return requires_grad_flags(params, [False] * len(params))
-
-
-def optimizer_step(
-    loss: torch.Tensor, opt: torch.optim.Optimizer, params: Iterable[nn.Parameter], clip: float
-) -> bool:
-    """Backward, clip and step; a non-finite loss or gradient skips the step (returns False)."""
-    opt.zero_grad(set_to_none=True)
-    if not torch.isfinite(loss):
-        return False
-    loss.backward()
-    params = list(params)
-    norm = nn.utils.clip_grad_norm_(params, clip)
-    if not torch.isfinite(norm):
-        opt.zero_grad(set_to_none=True)
-        return False
-    opt.step()
-    return True
 
 
 def lambda_returns(
@@ -65,6 +48,10 @@ class Imagined(NamedTuple):
     actor_loss: torch.Tensor
 
 
+def _read_host_updates(module: ActorCritic, _incompatible_keys: object) -> None:
+    module.host_updates = int(module.updates)
+
+
 class ActorCritic(nn.Module):
     """Tanh-mean truncated-normal actor and a critic with a slow target copy."""
 
@@ -75,9 +62,12 @@ class ActorCritic(nn.Module):
         self.actor = mlp(inp, 2 * action_dim, cfg.units, cfg.layers)
         self.critic = mlp(inp, 1, cfg.units, cfg.layers)
         self.slow_critic = copy.deepcopy(self.critic).requires_grad_(False)
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), cfg.actor_lr, eps=1e-5)
-        self.critic_opt = torch.optim.Adam(self.critic.parameters(), cfg.critic_lr, eps=1e-5)
-        self.register_buffer("updates", torch.zeros((), dtype=torch.long))
+        self.actor_opt = adam(self.actor.parameters(), cfg.actor_lr, eps=1e-5)
+        self.critic_opt = adam(self.critic.parameters(), cfg.critic_lr, eps=1e-5)
+        self.register_buffer("updates", torch.zeros((), dtype=torch.long))  # kept in checkpoints
+        # Its host copy decides when the slow critic is refreshed, without waiting on the device.
+        self.host_updates = 0
+        self.register_load_state_dict_post_hook(_read_host_updates)
 
     @staticmethod
     def _inp(feat: torch.Tensor, cond: torch.Tensor | None) -> torch.Tensor:
@@ -150,8 +140,9 @@ class ActorCritic(nn.Module):
             critic_loss, self.critic_opt, self.critic.parameters(), cfg.grad_clip
         )
 
-        self.updates += 1
-        if int(self.updates) % cfg.slow_target_every == 0:
+        self.host_updates += 1
+        self.updates.fill_(self.host_updates)
+        if self.host_updates % cfg.slow_target_every == 0:
             self.slow_critic.load_state_dict(self.critic.state_dict())
         return {
             "actor_loss": imagined.actor_loss.detach(),
@@ -159,5 +150,5 @@ class ActorCritic(nn.Module):
             "return": returns.mean(),
             "reward": imagined.rewards.detach().mean(),
             "entropy": imagined.entropy.detach().mean(),
-            "skipped": float(not actor_ok) + float(not critic_ok),
+            "skipped": (~actor_ok).float() + (~critic_ok).float(),
         }

@@ -5,11 +5,12 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from peg.behavior.actor_critic import ActorCritic, Imagined, frozen, optimizer_step
+from peg.behavior.actor_critic import ActorCritic, Imagined, frozen
 from peg.config import BehaviorConfig
 from peg.models.nets import EnsembleMLP
 from peg.models.rssm import State
 from peg.models.world_model import WorldModel
+from peg.optim import adam, optimizer_step
 
 
 class Disagreement(nn.Module):
@@ -19,7 +20,7 @@ class Disagreement(nn.Module):
         super().__init__()
         self.cfg = cfg
         self.heads = EnsembleMLP(cfg.ensemble, feat_size + action_dim, stoch, cfg.units, cfg.layers)
-        self.opt = torch.optim.Adam(self.heads.parameters(), cfg.ensemble_lr, eps=1e-5)
+        self.opt = adam(self.heads.parameters(), cfg.ensemble_lr, eps=1e-5)
 
     def reward(self, *inputs: torch.Tensor) -> torch.Tensor:
         """Intrinsic reward of transitions given as the parts of (features, action), e.g.
@@ -42,7 +43,7 @@ class Disagreement(nn.Module):
         preds = self.heads(x).float()
         loss = 0.5 * (preds - target.unsqueeze(0)).pow(2).sum(-1).mean(-1).sum()
         applied = optimizer_step(loss, self.opt, self.heads.parameters(), self.cfg.grad_clip)
-        return {"ensemble/loss": loss.detach(), "ensemble/skipped": float(not applied)}
+        return {"ensemble/loss": loss.detach(), "ensemble/skipped": (~applied).float()}
 
 
 def _head_std(preds: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
