@@ -7,15 +7,21 @@ of benchmarks/peg_xs_update.py), warms up once, then runs one `Agent.train_step`
 saved-tensor hook that records every tensor kept for a backward pass. Each storage is counted
 once while it lives, in the part that saved it first (world-model loss, achiever objective,
 ensemble update, explorer objective). The largest saved tensors of each part are listed with
-the operator that saved them. Also prints the process's peak RSS (ru_maxrss) after the update.
+the operator that saved them. Also prints the process's peak RSS (ru_maxrss) after that update.
 
 Saved tensors are what an autograd graph holds between its forward and backward passes, which
 is what dominates the peak at large batch sizes; temporaries freed within the forward pass are
-not counted there. The same run also tracks every tensor the update creates (a dispatch mode)
-and reports the peak of those alive at once, per part and for the whole update, with the
-largest storages alive at that moment and the operator that made each: what an allocator that
-returns freed memory at once would need on top of the parameters, optimiser states and batch.
-The process's RSS is higher: glibc keeps freed memory for reuse.
+not counted there. A second update runs under the PyTorch profiler with its allocator records
+(every allocation and free, with its address and the running total) and reports the peak of
+allocated bytes, per part and for the whole update, with the largest allocations alive at that
+moment and the operator that made each: what an allocator that returns freed memory at once
+would need on top of the parameters, optimiser states and batch. The process's RSS is higher:
+glibc keeps freed memory for reuse.
+
+The allocator records replace a Python dispatch mode that followed every tensor with a
+weakref: the Python objects that mode gave every tensor kept the autograd engine from adding
+gradients in place (a tensor it does not own alone is copied instead), so it reported
+out-of-place sums that the uninstrumented update does not make.
 """
 
 from __future__ import annotations
@@ -23,6 +29,7 @@ from __future__ import annotations
 import argparse
 import json
 import resource
+import tempfile
 import weakref
 from collections import defaultdict
 from collections.abc import Callable
@@ -30,8 +37,7 @@ from typing import Any
 
 import torch
 from peg_xs_update import XS_FLAGS  # this folder is on sys.path when run as a script
-from torch.utils._python_dispatch import TorchDispatchMode
-from torch.utils._pytree import tree_flatten
+from torch.profiler import ProfilerActivity, profile, record_function
 
 from peg.agent import Agent, obs_spec
 from peg.bench import synthetic_batch
@@ -67,65 +73,68 @@ class SavedBytes:
         def run(*args: Any, **kwargs: Any) -> Any:
             outer, self.part = self.part, name
             try:
-                return fn(*args, **kwargs)
+                with record_function(name):
+                    return fn(*args, **kwargs)
             finally:
                 self.part = outer
 
         return run
 
 
-class LiveBytes(TorchDispatchMode):
-    """Bytes of the storages that operators created and that are still referenced, with the
-    peak per part (the part named by `parts.part` when the peak was reached).
-
-    A storage counts while any tensor created on it is alive. Run it under saved-tensor hooks
-    that return the tensor itself (SavedBytes.pack): a graph then keeps the tensor objects
-    that it saved alive, so their storages stay counted until the graph is freed."""
-
-    def __init__(self, parts: SavedBytes) -> None:
-        super().__init__()
-        self.parts = parts
-        self.refs: dict[int, int] = defaultdict(int)
-        self.size: dict[int, int] = {}
-        self.made_by: dict[int, str] = {}
-        self.now = 0
-        self.peak = 0
-        self.peak_by_part: dict[str, int] = defaultdict(int)
-        self.at_peak: list[tuple[int, str]] = []  # (bytes, what) of the live storages
-
-    def largest_at_peak(self, top: int) -> list[tuple[int, str]]:
-        """The `top` largest storages alive when the update's peak was reached."""
-        return sorted(self.at_peak, reverse=True)[:top]
-
-    def _release(self, key: int) -> None:
-        self.refs[key] -= 1
-        if self.refs[key] == 0:
-            self.now -= self.size.pop(key)
-            del self.refs[key], self.made_by[key]
-
-    def __torch_dispatch__(
-        self, func: Any, types: Any, args: tuple = (), kwargs: dict | None = None
-    ) -> Any:
-        out = func(*args, **(kwargs or {}))
-        for t in tree_flatten(out)[0]:
-            if not isinstance(t, torch.Tensor):
-                continue
-            storage = t.untyped_storage()
-            key = storage.data_ptr()
-            if key == 0:
-                continue
-            if key not in self.size:
-                self.size[key] = storage.nbytes()
-                self.made_by[key] = f"{func.__name__:28s} {tuple(t.shape)} {t.dtype}"
-                self.now += self.size[key]
-            self.refs[key] += 1
-            weakref.finalize(t, self._release, key)
-        part = self.parts.part
-        self.peak_by_part[part] = max(self.peak_by_part[part], self.now)
-        if self.now > self.peak:
-            self.peak = self.now
-            self.at_peak = [(self.size[k], self.made_by[k]) for k in self.size]
-        return out
+def allocator_peak(run: Callable[[], Any], part_names: list[str], top: int) -> dict[str, Any]:
+    """Runs `run()` under the profiler's allocator records. Returns the peak of allocated bytes
+    above the start, per part (the part whose `record_function` range holds the moment; "other"
+    outside them) and overall, with the `top` largest allocations alive at the overall peak as
+    (bytes, operator and shape)."""
+    with profile(activities=[ProfilerActivity.CPU], profile_memory=True, record_shapes=True) as p:
+        run()
+    with tempfile.TemporaryDirectory() as tmp:
+        p.export_chrome_trace(f"{tmp}/trace.json")
+        with open(f"{tmp}/trace.json") as f:
+            events = json.load(f)["traceEvents"]
+    ranges = [
+        (e["ts"], e["ts"] + e["dur"], e["name"]) for e in events if e.get("name") in part_names
+    ]
+    ops = [e for e in events if e.get("ph") == "X" and e.get("name", "").startswith("aten::")]
+    memory = sorted(
+        (e for e in events if e.get("name") == "[memory]" and e["args"].get("Device Type") == 0),
+        key=lambda e: e["ts"],
+    )
+    # Innermost operator open at each allocation: a sweep over operator starts and ends.
+    marks = sorted(
+        [(e["ts"], 1, i) for i, e in enumerate(ops)]
+        + [(e["ts"] + e["dur"], 0, i) for i, e in enumerate(ops)]
+    )
+    alive: dict[int, tuple[int, str]] = {}
+    start_total = memory[0]["args"]["Total Allocated"] - memory[0]["args"]["Bytes"]
+    peak, at_peak = 0, []
+    by_part: dict[str, int] = defaultdict(int)
+    open_ops: list[int] = []
+    m = 0
+    for ev in memory:
+        while m < len(marks) and marks[m][0] <= ev["ts"]:
+            _, opening, i = marks[m]
+            if opening:
+                open_ops.append(i)
+            elif i in open_ops:
+                open_ops.remove(i)
+            m += 1
+        args = ev["args"]
+        if args["Bytes"] > 0:
+            op = ops[open_ops[-1]] if open_ops else None
+            what = "(no operator)"
+            if op is not None:
+                dims = op["args"].get("Input Dims", [[]])
+                what = f"{op['name'][6:]:28s} inputs {dims[0] if dims else []}"
+            alive[args["Addr"]] = (args["Bytes"], what)
+        else:
+            alive.pop(args["Addr"], None)
+        now = args["Total Allocated"] - start_total
+        part = next((name for lo, hi, name in ranges if lo <= ev["ts"] <= hi), "other")
+        by_part[part] = max(by_part[part], now)
+        if now > peak:
+            peak, at_peak = now, list(alive.values())
+    return {"peak": peak, "by_part": dict(by_part), "largest": sorted(at_peak, reverse=True)[:top]}
 
 
 def main() -> None:
@@ -150,9 +159,10 @@ def main() -> None:
     }
     for name, (owner, attr) in parts.items():
         setattr(owner, attr, counter.region(name, getattr(owner, attr)))
-    live = LiveBytes(counter)
-    with torch.autograd.graph.saved_tensors_hooks(counter.pack, lambda t: t), live:
+    with torch.autograd.graph.saved_tensors_hooks(counter.pack, lambda t: t):
         agent.train_step(batch)
+    peak_rss_mib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # before the profiler
+    live = allocator_peak(lambda: agent.train_step(batch), list(parts), ns.top)
     mib = 2**20
     print(
         json.dumps(
@@ -161,14 +171,14 @@ def main() -> None:
                 "batch": [cfg.batch, cfg.seq_len],
                 "precision": agent.precision,
                 "saved_mib": {k: round(v / mib, 1) for k, v in counter.by_part.items()},
-                "live_peak_mib": {k: round(v / mib, 1) for k, v in live.peak_by_part.items()},
-                "live_peak_update_mib": round(max(live.peak_by_part.values()) / mib, 1),
-                "peak_rss_mib": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024),
+                "live_peak_mib": {k: round(v / mib, 1) for k, v in live["by_part"].items()},
+                "live_peak_update_mib": round(live["peak"] / mib, 1),
+                "peak_rss_mib": round(peak_rss_mib),
             }
         )
     )
-    print(f"\nalive at the update's peak ({live.peak / mib:.1f} MiB), the largest:")
-    for size, what in live.largest_at_peak(ns.top):
+    print(f"\nalive at the update's peak ({live['peak'] / mib:.1f} MiB), the largest:")
+    for size, what in live["largest"]:
         print(f"  {size / mib:9.1f} MiB  {what}")
     for part, kinds in counter.by_kind.items():
         print(f"\n{part}: {counter.by_part[part] / mib:.1f} MiB saved")

@@ -106,9 +106,10 @@ class Achiever(nn.Module):
         self.ac = ActorCritic(wm.feat_size, wm.embed_dim, action_dim, cfg)
         self.distance = TemporalDistance(wm.embed_dim, cfg)
 
-    def reward(self, wm: WorldModel, states: State, goal_embed: torch.Tensor) -> torch.Tensor:
-        """Rewards (H, N) for reaching states 1..H: minus the temporal distance to the goal."""
-        feats = states.feat()[1:]
+    def reward(self, wm: WorldModel, feat: torch.Tensor, goal_embed: torch.Tensor) -> torch.Tensor:
+        """Rewards (H, N) for reaching states 1..H of features `feat` (H+1, N, F): minus the
+        temporal distance to the goal."""
+        feats = feat[1:]
         goal = goal_embed.unsqueeze(0).expand(feats.shape[0], -1, -1)
         return -self.distance(wm.embed_head(feats), goal)
 
@@ -116,8 +117,10 @@ class Achiever(nn.Module):
         """The imagined rollout toward `goal_embed`, its rewards and the actor's loss (one graph
         under `--compile`); call it with the world model and D frozen."""
         states, _, entropy = self.ac.imagine(wm.rssm, start, goal_embed, self.cfg.horizon)
-        rewards = self.reward(wm, states, goal_embed)
-        return self.ac.actor_objective(states, entropy, rewards, goal_embed)
+        feat = states.feat()
+        return self.ac.actor_objective(
+            states, entropy, lambda: self.reward(wm, feat, goal_embed), goal_embed, feat
+        )
 
     def train_step(
         self, wm: WorldModel, start: State, goal_embed: torch.Tensor, sequence: torch.Tensor

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import contextlib
 import copy
+from collections.abc import Callable
 from typing import NamedTuple
 
 import torch
@@ -113,13 +114,22 @@ class ActorCritic(nn.Module):
         self,
         states: State,
         entropy: torch.Tensor,
-        rewards: torch.Tensor,
+        reward: Callable[[], torch.Tensor],
         cond: torch.Tensor | None,
+        feat: torch.Tensor | None = None,
     ) -> Imagined:
-        """The actor's loss on an imagined rollout whose rewards are differentiable functions of
-        the states (dynamics backprop): minus the discounted lambda-returns and entropy bonus."""
+        """The actor's loss on an imagined rollout whose rewards, `reward()` (H, N), are
+        differentiable functions of the states (dynamics backprop): minus the discounted
+        lambda-returns and entropy bonus. A reward computed from `states.feat()` passes that
+        tensor as `feat`, and the critic reads the same one.
+
+        The rewards are computed after the values, so their backward pass runs first and leaves
+        a fresh gradient for the states, into which the critic's is added in place. In the other
+        order, or from two `feat` tensors, each sum is a new tensor of the states' size (64 MiB
+        at sheeprl's XS sizes)."""
         cfg = self.cfg
-        values = self.value(states.feat(), cond, slow=True)
+        values = self.value(states.feat() if feat is None else feat, cond, slow=True)
+        rewards = reward()
         returns = lambda_returns(rewards, values, cfg.discount, cfg.lam)
         steps = torch.arange(returns.shape[0], device=returns.device, dtype=returns.dtype)
         weights = (cfg.discount**steps).unsqueeze(1)  # discount of reaching each start state

@@ -28,8 +28,8 @@ class Disagreement(nn.Module):
         mean over dimensions of the heads' standard deviation. Gradients are for the inputs:
         the heads learn in `update`, and the explorer calls this with them frozen."""
         shape = inputs[0].shape[:-1]
-        x = torch.cat(inputs, -1).reshape(shape.numel(), -1)
-        return _HeadStd.apply(x, self.heads, self.CHUNK_ELEMENTS).reshape(shape)
+        parts = [part.reshape(shape.numel(), -1) for part in inputs]
+        return _HeadStd.apply(self.heads, self.CHUNK_ELEMENTS, *parts).reshape(shape)
 
     # Elements of one chunk's activations, (K, rows, units) per layer and (K, rows, stoch)
     # predictions: 4M (16 MiB in float32).
@@ -56,27 +56,33 @@ def _head_std(preds: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
 
 
 class _HeadStd(torch.autograd.Function):
-    """The disagreement reward of x (N, inp) under the ensemble, with its gradient for x.
+    """The disagreement reward of x (N, inp), given as its parts (N, inp_i), under the ensemble,
+    with its gradient for each part.
 
     The heads' activations on every imagined state are the largest tensors of an update (K x N
     x units per layer, K x N x stoch predictions), so they are made chunk by chunk of rows and
     never kept: while a chunk exists, the forward pass also computes dr[n]/dx[n] (the products
     the backward pass would need) and keeps only that, (N, inp) like x itself. The backward
     pass is then one multiplication. No gradient for the heads (the reward does not train
-    them)."""
+    them).
+
+    Each part's gradient is a tensor of its own. Narrow views of one (N, inp) gradient would
+    keep all of it alive for as long as any part's is: the actions' (N, A) until the backward
+    pass reaches the rollout's first step."""
 
     @staticmethod
-    def forward(ctx, x: torch.Tensor, heads: EnsembleMLP, chunk_elements: int):
-        rewards, jac = heads.rows_with_input_grad(
-            x, chunk_elements, _head_std, ctx.needs_input_grad[0]
-        )
+    def forward(ctx, heads: EnsembleMLP, chunk_elements: int, *parts: torch.Tensor):
+        input_grad = any(ctx.needs_input_grad[2:])
+        rewards, jac = heads.rows_with_input_grad(parts, chunk_elements, _head_std, input_grad)
+        ctx.sizes = [part.shape[-1] for part in parts]
         ctx.save_for_backward(jac)
         return rewards
 
     @staticmethod
     def backward(ctx, grad: torch.Tensor):
         (jac,) = ctx.saved_tensors
-        return jac * grad.to(jac.dtype)[:, None], None, None
+        grad = grad.to(jac.dtype)[:, None]
+        return None, None, *(part * grad for part in jac.split(ctx.sizes, -1))
 
 
 class Explorer(nn.Module):
@@ -98,7 +104,7 @@ class Explorer(nn.Module):
         """The imagined rollout from `start`, its rewards and the actor's loss (one graph under
         `--compile`); call it with the world model and the ensemble frozen."""
         states, actions, entropy = self.ac.imagine(wm.rssm, start, None, self.cfg.horizon)
-        return self.ac.actor_objective(states, entropy, self.reward(states, actions), None)
+        return self.ac.actor_objective(states, entropy, lambda: self.reward(states, actions), None)
 
     def train_step(self, wm: WorldModel, start: State) -> dict[str, torch.Tensor]:
         with frozen(wm, self.disagreement):

@@ -124,24 +124,34 @@ class EnsembleMLP(nn.Module):
         return torch.baddbmm(self.biases[-1], self.hidden(x)[-1], self.weights[-1])
 
     def rows_with_input_grad(
-        self, x: torch.Tensor, chunk_elements: int, score: RowScore, input_grad: bool
+        self,
+        parts: Sequence[torch.Tensor],
+        chunk_elements: int,
+        score: RowScore,
+        input_grad: bool,
     ) -> tuple[torch.Tensor, torch.Tensor | None]:
         """A score of each row's K outputs, (N,), and, when `input_grad`, its gradient for the
         shared input x (N, inp), a chunk of rows at a time: as many rows as keep the chunk's
-        activations (every layer's outputs, all heads) within `chunk_elements`.
+        activations (every layer's outputs, all heads) within `chunk_elements`. x is given as
+        its parts (N, inp_i), concatenated one chunk at a time.
 
         `score` maps one chunk's outputs (K, rows, out) to the scores (rows,) and their
         gradient for the outputs. The backward pass through the layers is written out here, so
         only one chunk's activations ever exist: the (K, N, units) layers of all N rows, which
         autograd would keep, are never made. Call it without autograd (the weights get no
         gradient)."""
-        n = x.shape[0]
+        first = parts[0]
+        n, inp = first.shape[0], sum(part.shape[-1] for part in parts)
         rows = max(1, chunk_elements // (self.heads * sum(w.shape[-1] for w in self.weights)))
-        shared_first = self._shared_first_weight() if self._shares_first_product(x) else None
-        scores = torch.empty(n, device=x.device, dtype=torch.promote_types(x.dtype, torch.float32))
-        grad = torch.empty_like(x) if input_grad else None
+        # The parts are 2-D like x, so the rule needs only one of them.
+        shared_first = self._shared_first_weight() if self._shares_first_product(first) else None
+        dtype = torch.promote_types(first.dtype, torch.float32)
+        scores = torch.empty(n, device=first.device, dtype=dtype)
+        grad = first.new_empty(n, inp) if input_grad else None
         for i in range(0, n, rows):
-            hidden = self._hidden(x[i : i + rows], shared_first)
+            hidden = self._hidden(
+                torch.cat([part[i : i + rows] for part in parts], -1), shared_first
+            )
             out = torch.baddbmm(self.biases[-1], hidden[-1], self.weights[-1])
             value, d_out = score(out)
             scores[i : i + rows] = value
