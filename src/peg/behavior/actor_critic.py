@@ -7,11 +7,13 @@ from __future__ import annotations
 
 import contextlib
 import copy
+import itertools
 from collections.abc import Callable
 from typing import NamedTuple
 
 import torch
 from torch import nn
+from torch.nn import functional as F
 
 from peg.config import BehaviorConfig
 from peg.models.nets import TruncatedNormal, mlp, requires_grad_flags, sigmoid_std
@@ -71,15 +73,22 @@ class ActorCritic(nn.Module):
         self.register_load_state_dict_post_hook(_read_host_updates)
 
     @staticmethod
-    def _inp(feat: torch.Tensor, cond: torch.Tensor | None) -> torch.Tensor:
-        """Features with the condition appended; a (N, C) condition is broadcast over the time
-        axis of (T, N, F) features."""
+    def _run(net: nn.Sequential, feat: torch.Tensor, cond: torch.Tensor | None) -> torch.Tensor:
+        """`net` on the features with the condition appended; a (N, C) condition is broadcast
+        over the time axis of (T, N, F) features. The first layer takes the two parts, so the
+        (T, N, F + C) concatenation is never made (at sheeprl's XS sizes it was the largest
+        tensor at the update's peak) and the condition's product is made once per row of it."""
         if cond is None:
-            return feat
-        return torch.cat([feat, cond.expand(*feat.shape[:-1], cond.shape[-1])], -1)
+            return net(feat)
+        first = net[0]
+        w_feat, w_cond = first.weight.split([feat.shape[-1], cond.shape[-1]], 1)
+        x = F.linear(feat, w_feat, first.bias) + F.linear(cond, w_cond)
+        for layer in itertools.islice(net, 1, None):
+            x = layer(x)
+        return x
 
     def dist(self, feat: torch.Tensor, cond: torch.Tensor | None = None) -> TruncatedNormal:
-        mean, std = self.actor(self._inp(feat, cond)).float().chunk(2, -1)
+        mean, std = self._run(self.actor, feat, cond).float().chunk(2, -1)
         return TruncatedNormal(torch.tanh(mean), sigmoid_std(std))
 
     def act(self, feat: torch.Tensor, cond: torch.Tensor | None, sample: bool) -> torch.Tensor:
@@ -88,7 +97,7 @@ class ActorCritic(nn.Module):
 
     def value(self, feat: torch.Tensor, cond: torch.Tensor | None, slow: bool) -> torch.Tensor:
         net = self.slow_critic if slow else self.critic
-        return net(self._inp(feat, cond)).float().squeeze(-1)
+        return self._run(net, feat, cond).float().squeeze(-1)
 
     def imagine(
         self, rssm: RSSM, start: State, cond: torch.Tensor | None, horizon: int
@@ -143,7 +152,7 @@ class ActorCritic(nn.Module):
             imagined.actor_loss, self.actor_opt, self.actor.parameters(), cfg.grad_clip
         )
         feats = imagined.states.feat()[:-1].detach()
-        pred = self.critic(self._inp(feats, cond)).float().squeeze(-1)
+        pred = self._run(self.critic, feats, cond).float().squeeze(-1)
         returns = imagined.returns.detach()
         critic_loss = 0.5 * (imagined.weights * (pred - returns).pow(2)).mean()
         critic_ok = optimizer_step(
