@@ -92,7 +92,7 @@ def test_a_state_saved_by_an_unfused_optimiser_loads_fused():
     assert float(next(iter(opt.state.values()))["step"]) == 2.0
 
 
-def test_the_slow_critic_schedule_survives_a_checkpoint(agent, batch, debug_cfg, maze):
+def test_the_slow_critic_schedule_survives_a_checkpoint(agent, batch, debug_cfg):
     for _ in range(3):
         agent.train_step(batch)
     restored = Agent(agent.spec, debug_cfg, torch.device("cpu"), "fp32")

@@ -8,6 +8,7 @@ does not need its output, so autograd keeps the activation once (ELU's result) i
 from __future__ import annotations
 
 import contextlib
+import functools
 import itertools
 import math
 from collections.abc import Callable, Iterator, Sequence
@@ -145,9 +146,11 @@ class EnsembleMLP(nn.Module):
         rows = max(1, chunk_elements // (self.heads * sum(w.shape[-1] for w in self.weights)))
         # The parts are 2-D like x, so the rule needs only one of them.
         shared_first = self._shared_first_weight() if self._shares_first_product(first) else None
-        dtype = torch.promote_types(first.dtype, torch.float32)
-        scores = torch.empty(n, device=first.device, dtype=dtype)
-        grad = first.new_empty(n, inp) if input_grad else None
+        x_dtype = functools.reduce(torch.promote_types, (part.dtype for part in parts))
+        scores = torch.empty(
+            n, device=first.device, dtype=torch.promote_types(x_dtype, torch.float32)
+        )
+        grad = first.new_empty(n, inp, dtype=x_dtype) if input_grad else None
         for i in range(0, n, rows):
             hidden = self._hidden(
                 torch.cat([part[i : i + rows] for part in parts], -1), shared_first
