@@ -51,3 +51,24 @@ def test_planner_respects_bounds():
     allx = np.concatenate(seen)
     assert allx.min() >= -0.5 and allx.max() <= 9.5
     assert best.sum() > 17.0  # close to the corner (9.5, 9.5)
+
+
+def test_mppi_refit_has_no_std_floor():
+    """The original's MPPI std is the weighted standard deviation itself: with all weight on one
+    candidate it is exactly 0 (CEM keeps its sqrt(var + 1e-6) floor)."""
+    cfg = PlannerConfig(kind="mppi", samples=50, iterations=1, mppi_gamma=1e9)
+
+    def fitness(x):
+        return x[:, 0]  # distinct scores: one candidate takes all the weight
+
+    mean, std, best = optimize(
+        fitness,
+        np.zeros(2),
+        np.ones(2),
+        np.full(2, -10.0),
+        np.full(2, 10.0),
+        cfg,
+        np.random.default_rng(0),
+    )
+    np.testing.assert_allclose(mean, best)
+    assert (std == 0).all()

@@ -23,8 +23,9 @@ def optimize(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Refit a diagonal Gaussian to maximise `fitness` (candidates (N, D) -> scores (N,)).
 
-    CEM refits to the top `elite_fraction`; MPPI to softmax(gamma * fitness) weights. Returns the
-    final (mean, std) and the best candidate seen.
+    CEM refits to the top `elite_fraction` (std = sqrt(var + 1e-6)); MPPI to softmax(gamma *
+    fitness) weights (std = sqrt(weighted var), no floor), as the original. Candidates are
+    clipped to [low, high]. Returns the final (mean, std) and the best candidate seen.
     """
     mean, std = np.asarray(mean, np.float64), np.asarray(std, np.float64)
     best, best_score = mean, -np.inf
@@ -42,7 +43,7 @@ def optimize(
             w = np.exp(cfg.mppi_gamma * (score - score.max()))
             w /= w.sum()
             mean = (w[:, None] * cand).sum(0)
-            std = np.sqrt((w[:, None] * (cand - mean) ** 2).sum(0) + 1e-6)
+            std = np.sqrt((w[:, None] * (cand - mean) ** 2).sum(0))
     return mean, std, best
 
 
