@@ -119,6 +119,12 @@ class PlannerConfig:
     """Initial Gaussian mean; None = the current observation."""
     init_std: float = 4.0
     """Initial Gaussian standard deviation (every goal dimension)."""
+    search_low: tuple[float, ...] | None = None
+    """Lower corner of the box candidates are clipped to; None = the env's goal bounds. The
+    original's own box per env (configs.yaml `planner.goal_min`; Point Maze (0, 0))."""
+    search_high: tuple[float, ...] | None = None
+    """Upper corner of the candidate box; None = the env's goal bounds (the original's Point Maze:
+    (10, 10), half a cell beyond the maze's 9.5 on the high side)."""
     research_every: int = 50
     """Episodes between goal searches; goals in between are samples of the stored Gaussian."""
     last_returns: int = 0
@@ -278,6 +284,8 @@ ENV_PRESETS: dict[str, dict[str, Any]] = {
         "planner.horizon": 25,
         "planner.init_mean": (0.0, 0.0),
         "planner.init_std": 4.0,
+        "planner.search_low": (0.0, 0.0),
+        "planner.search_high": (10.0, 10.0),
         "recent_window": 0,
         "replay_capacity": 2_000_000,
         "eval_every": 200,
@@ -670,6 +678,13 @@ def _type_ok(hint: Any, value: Any) -> bool:
     return True
 
 
+def _allows_tuple(hint: Any) -> bool:
+    """Whether a field's annotation is a tuple or an optional tuple (YAML gives lists)."""
+    if typing.get_origin(hint) is tuple:
+        return True
+    return any(typing.get_origin(h) is tuple for h in typing.get_args(hint))
+
+
 def from_dict(data: dict[str, Any]) -> Config:
     """Rebuild a Config from `to_dict` output; unknown or mistyped fields raise ConfigError."""
     if not isinstance(data, dict):
@@ -696,7 +711,8 @@ def from_dict(data: dict[str, Any]) -> Config:
                 expected = getattr(hint, "__name__", None) if isinstance(hint, type) else None
                 expected = expected or str(hint).replace("typing.", "")
                 raise ConfigError(f"config field {prefix + name!r} is {shown}, expected {expected}")
-            if isinstance(current, tuple) or (name == "init_mean" and isinstance(value, list)):
+            listed = isinstance(value, list) and _allows_tuple(hints[name])
+            if isinstance(current, tuple) or listed:
                 kwargs[name] = tuple(value) if isinstance(value, list) else value
             else:
                 kwargs[name] = value

@@ -84,6 +84,7 @@ def _cases(tmp: Path, run: Path) -> list[tuple[list[str], str]]:
         ([*train, "--seq-len", "52"], "seq_len 52 can never be sampled: episodes of 'pointmaze'"),
         ([*train, "--novelty.neighbors", "60"], "novelty.neighbors (60) must not exceed"),
         ([*train, "--planner.init-mean", "1", "2", "3"], "planner.init_mean has 3 values"),
+        ([*train, "--planner.search-high", "1"], "planner.search_high has 1 values"),
         ([*train, "--batch", "5"], "batch was 4, now 5"),
         ([*train, "--force-config", "--model.deter", "32"], "does not fit this config"),
         # run directories

@@ -7,6 +7,7 @@ import pytest
 
 from peg.config import PlannerConfig
 from peg.goals.planner import optimize
+from peg.goals.registry import make_picker
 
 
 @pytest.mark.parametrize("kind", ["cem", "mppi"])
@@ -72,3 +73,23 @@ def test_mppi_refit_has_no_std_floor():
     )
     np.testing.assert_allclose(mean, best)
     assert (std == 0).all()
+
+
+def test_peg_search_scores_candidates_in_the_originals_box(debug_cfg, maze, agent, context):
+    """Point Maze searches over the original's box [0, 10]^2, not the maze's [-0.5, 9.5]^2: with
+    the initial Gaussian at (0, 0), std 4, many candidates are clipped onto 0, none below it."""
+    obs, _ = maze.reset(seed=0)
+    latent = agent.observe(agent.initial(1), obs["state"][None], np.ones(1, bool))
+    scored = []
+    goal_observation = maze.goal_observation
+
+    def recording(goal):
+        scored.append(np.array(goal))
+        return goal_observation(goal)
+
+    maze.goal_observation = recording
+    make_picker("peg", debug_cfg, maze).pick(context(None, 0, agent, latent))
+    scored = np.stack(scored)
+    assert len(scored) == debug_cfg.planner.samples * debug_cfg.planner.iterations
+    assert scored.min() == 0.0 and scored.max() <= 10.0
+    assert (scored == 0.0).mean() > 0.1

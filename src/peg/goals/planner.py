@@ -58,6 +58,9 @@ class PEGPicker(GoalPicker):
         self.mean: np.ndarray | None = None
         self.std: np.ndarray | None = None
         self.picks = 0
+        box = self.planner.search_low, self.planner.search_high
+        self.search_low = self.low if box[0] is None else np.asarray(box[0], np.float32)
+        self.search_high = self.high if box[1] is None else np.asarray(box[1], np.float32)
 
     def search(self, ctx: PickContext) -> None:
         p = self.planner
@@ -70,7 +73,9 @@ class PEGPicker(GoalPicker):
             embed = agent.encode_goal(goal_obs)
             return peg_fitness(agent, ctx.latent, embed, p.horizon, p.last_returns).cpu().numpy()
 
-        self.mean, self.std, _ = optimize(fitness, mean, std, self.low, self.high, p, ctx.rng)
+        self.mean, self.std, _ = optimize(
+            fitness, mean, std, self.search_low, self.search_high, p, ctx.rng
+        )
 
     def pick(self, ctx: PickContext) -> np.ndarray:
         if self.mean is None or self.picks % self.planner.research_every == 0:

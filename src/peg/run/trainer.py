@@ -46,12 +46,13 @@ def seed_everything(seed: int) -> None:
 
 def check_against_env(cfg: Config, env) -> None:
     """Config values that only the environment can reject (before the run dir is touched)."""
-    mean = cfg.planner.init_mean
     dim = int(np.prod(np.shape(env.goal_low)))
-    if mean is not None and len(mean) != dim:
-        raise ConfigError(
-            f"planner.init_mean has {len(mean)} values, the goal space of {cfg.env!r} has {dim}"
-        )
+    for name in ("init_mean", "search_low", "search_high"):
+        values = getattr(cfg.planner, name)
+        if values is not None and len(values) != dim:
+            raise ConfigError(
+                f"planner.{name} has {len(values)} values, the goal space of {cfg.env!r} has {dim}"
+            )
 
 
 class Trainer:
