@@ -1,0 +1,58 @@
+#!/usr/bin/env bash
+# The Point Maze reproduction runs (issue 24): starts or resumes each run detached at the lowest
+# priority with one thread, then prints where each stands. Idempotent: a run that is already
+# training is left alone. Run it whenever work on the project resumes.
+#   scripts/campaign.sh           start/resume every run, then print the status
+#   scripts/campaign.sh status    only print the status
+set -euo pipefail
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$ROOT"
+RUNS="${PEG_CAMPAIGN_DIR:-runs/repro}"
+STEPS=400000
+# name | peg train arguments (besides --logdir and --steps)
+CAMPAIGN=(
+  "pointmaze-peg-s0|--env pointmaze --method peg --preset cpu --seed 0"
+  "pointmaze-novelty-s0|--env pointmaze --method novelty --novelty.generations 1 --preset cpu --seed 0"
+)
+
+running() {  # the pid training logdir $1, if any
+  pgrep -f -- "peg train .*--logdir $1( |$)" | head -1 || true
+}
+
+if [ "${1:-}" != "status" ]; then
+  bash scripts/bootstrap.sh ""
+  mkdir -p "$RUNS"
+  for entry in "${CAMPAIGN[@]}"; do
+    name="${entry%%|*}"; args="${entry#*|}"; dir="$RUNS/$name"
+    if [ -n "$(running "$dir")" ]; then continue; fi
+    # shellcheck disable=SC2086  # args is a list of flags
+    OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 setsid nice -n 19 \
+      .venv/bin/peg train $args --steps "$STEPS" --logdir "$dir" \
+      >>"$RUNS/$name.log" 2>&1 </dev/null &
+    echo "started $name (pid $!)"
+  done
+  sleep 2
+fi
+
+for entry in "${CAMPAIGN[@]}"; do
+  name="${entry%%|*}"; dir="$RUNS/$name"; pid="$(running "$dir")"
+  .venv/bin/python - "$dir" "$name" "${pid:-}" <<'EOF'
+import json, sys
+from pathlib import Path
+logdir, name, pid = Path(sys.argv[1]), sys.argv[2], sys.argv[3]
+steps, success = 0, None
+metrics = logdir / "metrics.jsonl"
+if metrics.exists():
+    for line in metrics.read_text().splitlines():
+        try:
+            event = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        steps = max(steps, int(event.get("step", 0)))
+        if "eval/success_mean" in event:
+            success = (event["step"], event["eval/success_mean"])
+state = f"running (pid {pid})" if pid else "stopped"
+last = "no evaluation yet" if success is None else f"success {success[1]:.2f} at {success[0]}"
+print(f"{name}: {state}, {steps} env steps logged, {last}")
+EOF
+done
