@@ -70,6 +70,19 @@ def test_sample_shapes_state():
     np.testing.assert_array_equal(out["goal"][:, 0], out["tag"][:, 0].astype(np.float32))
 
 
+def test_every_window_starts_a_sequence():
+    """As the original's replay: is_first[0] is set on every sampled window, uniform or recent,
+    also where the window starts inside an episode; the stored episodes keep their rows."""
+    r = Replay(1000)
+    for i in range(5):
+        r.add(state_episode(20, tag=i))
+    for recent in (None, 2):
+        out = r.sample(200, 6, rng=np.random.default_rng(0), recent=recent)
+        assert (out["state"][:, 0, 0] > 0).any()  # windows that start inside an episode
+        assert out["is_first"][:, 0].all() and not out["is_first"][:, 1:].any()
+    assert all(ep["is_first"].sum() == 1 for ep in r.episodes())
+
+
 def test_sample_shapes_image_uint8_and_float64_downcast():
     r = Replay(1000)
     ep = image_episode(10, tag=3)

@@ -106,17 +106,22 @@ class Agent(nn.Module):
 
     @torch.no_grad()
     def encode_goal(self, goal_obs) -> torch.Tensor:
-        """Encoder embedding of goal observations (N, ...)."""
+        """Encoder embedding (float32) of observations (N, ...): goals, or the observation
+        just reached for `goal_distance` and `observe`."""
         with self.autocast():
             return self.wm.encode(self.to_tensor(goal_obs)).float()
 
     @torch.no_grad()
-    def observe(self, state: PolicyState, obs, is_first) -> State:
-        """Posterior latent after seeing `obs` (N, ...); `is_first` (N,) resets the latent."""
+    def observe(
+        self, state: PolicyState, obs, is_first, embed: torch.Tensor | None = None
+    ) -> State:
+        """Posterior latent after seeing `obs` (N, ...); `is_first` (N,) resets the latent.
+        `embed`: `encode_goal(obs)` where the caller has it already (the same values)."""
         keep = (~self.to_tensor(is_first).bool()).float().unsqueeze(-1)
         prev = state.latent.map(lambda x: x * keep)
         with self.autocast():
-            embed = self.wm.encode(self.to_tensor(obs))
+            if embed is None:
+                embed = self.wm.encode(self.to_tensor(obs))
             post, _ = self.wm.rssm.obs_step(prev, state.action * keep, embed)
         return post
 
@@ -144,11 +149,11 @@ class Agent(nn.Module):
         return out
 
     @torch.no_grad()
-    def goal_distance(self, latent: State, goal_embed: torch.Tensor) -> torch.Tensor:
-        """D's estimate, in environment steps, from each latent to its goal."""
+    def goal_distance(self, embed: torch.Tensor, goal_embed: torch.Tensor) -> torch.Tensor:
+        """D's estimate, in environment steps, from observations to their goals, both given as
+        encoder embeddings (`encode_goal`): the original's hand-over test."""
         with self.autocast():
-            emb = self.wm.embed_head(latent.feat())
-            return self.achiever.distance.steps(emb, goal_embed)
+            return self.achiever.distance.steps(embed, goal_embed)
 
     # ----------------------------------------------------------------------------- state
     def optimizers(self) -> dict[str, torch.optim.Optimizer]:

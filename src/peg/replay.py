@@ -14,7 +14,10 @@ An episode is a flat ``dict[str, np.ndarray]``; which keys are per-episode is de
 Counting convention: an episode of ``L + 1`` rows has ``L`` *steps* (transitions).
 ``capacity_steps``, ``num_steps``, ``total_steps``, ``bytes_per_step`` and the ``{length}`` in
 file names all count ``L``. Sampling windows count rows: ``sample(length=T)`` returns ``T``
-consecutive rows, so an episode can be sampled when ``L + 1 >= T``.
+consecutive rows, so an episode can be sampled when ``L + 1 >= T``. Every sampled window
+starts a sequence of its own, as the original's replay: where the episodes have an ``is_first``
+key, a window's first row has it set (the stored rows are unchanged), so the world model
+starts the window from a fresh state and zeroes its first action.
 
 dtypes: float64 arrays are stored as float32; every other dtype is kept as given (uint8 images
 stay uint8, bool stays bool). Stored arrays are private copies marked read-only.
@@ -44,12 +47,14 @@ import numpy as np
 
 from peg import faults
 
-__all__ = ["GOAL_PREFIX", "Replay", "is_per_episode_key"]
+__all__ = ["FIRST_KEY", "GOAL_PREFIX", "Replay", "is_per_episode_key"]
 
 log = logging.getLogger(__name__)
 
 GOAL_PREFIX = "goal"
 """Keys starting with this prefix are stored once per episode instead of once per step."""
+FIRST_KEY = "is_first"
+"""The per-step key set on the first row of every sampled window."""
 
 _EP_RE = re.compile(r"^ep-(\d+)-(\d+)\.npz$")
 _CORRUPT_RE = re.compile(r"^ep-(\d+)-(\d+)\.npz\.corrupt$")
@@ -356,7 +361,7 @@ class Replay:
         likely; episodes with fewer than ``length`` rows are skipped. ``recent=K`` restricts
         the candidates to the K most recent stored episodes. ``rng`` defaults to the replay's
         own generator. Returns fresh arrays: per-step keys ``(batch, length, ...)``,
-        per-episode keys ``(batch, ...)``.
+        per-episode keys ``(batch, ...)``; ``is_first[:, 0]`` is True (module docstring).
         """
         if batch < 1 or length < 1:
             raise ValueError(f"batch and length must be >= 1, got batch={batch}, length={length}")
@@ -409,6 +414,8 @@ class Replay:
                 out[name][b] = ep[name][s:e]
             for name in ep_keys:
                 out[name][b] = ep[name]
+        if FIRST_KEY in out:
+            out[FIRST_KEY][:, 0] = True
         return out
 
     def episodes(self, last: int | None = None) -> Iterator[Episode]:

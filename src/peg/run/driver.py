@@ -17,6 +17,9 @@ from peg.run.schedules import EpisodePlan
 # (env index, latent of its first observation (batch 1), underlying start state) -> goal
 # (a goal-space vector, or a Goal with its stored frame)
 GoalChooser = Callable[[int, State, np.ndarray], np.ndarray | Goal]
+# Env steps taken so far in the episodes being collected -> whether the agent's weights changed
+# (the trainer runs the updates those steps are owed).
+StepHook = Callable[[int], bool]
 
 
 @dataclass
@@ -41,12 +44,19 @@ def rollout(
     sample: bool = True,
     stop_on_success: bool = False,
     rng: np.random.Generator | None = None,
+    on_step: StepHook | None = None,
 ) -> list[dict[str, np.ndarray]]:
     """One episode in each env, in lockstep; returns one replay-format episode dict per env.
 
     With `agent=None` actions are uniformly random (prefill). Per-step keys: the observation key,
     ``state`` (underlying), ``action``, ``is_first``, ``success``, ``achiever``; per-episode:
     ``goal`` (goal-space vector).
+
+    Hand-over (as the original's driver): after each step, D on the encoder embeddings of the
+    observation reached and of the goal decides whether the achiever gives way for the next
+    step, so the achiever always takes at least one step. `on_step(steps)` runs after each
+    lockstep step with the env steps taken so far; when it returns True (the weights changed),
+    the goals and the observation are encoded anew by the updated encoder.
     """
     n = len(envs)
     key = envs[0].obs_key
@@ -77,25 +87,17 @@ def rollout(
     achiever = np.array([p.achiever_first for p in plans])
     may_hand_over = np.array([p.hand_over for p in plans]) & (hand_over is not None)
     live = np.ones(n, bool)
-    goal_embed = None
-    if agent is not None:
-        goal_embed = agent.encode_goal(_stack(obs, "goal"))
-    t = 0
+    goal_obs = _stack(obs, "goal")
+    goal_embed = None if agent is None else agent.encode_goal(goal_obs)
+    t = taken = 0
     while live.any():
         if agent is not None:
-            if may_hand_over.any() and hand_over is not None:
-                dist = agent.goal_distance(latent, goal_embed).cpu().numpy()
-                switch = (
-                    achiever
-                    & may_hand_over
-                    & ((t >= hand_over.goal_steps) | (dist < hand_over.threshold))
-                )
-                achiever = achiever & ~switch
             actions = agent.act(latent, goal_embed, torch.as_tensor(achiever), sample).cpu().numpy()
         else:
             rng = rng or np.random.default_rng()
             actions = rng.uniform(-1, 1, (n, act_dim)).astype(np.float32)
-        for i in np.flatnonzero(live):
+        stepped = np.flatnonzero(live)
+        for i in stepped:
             o, _, terminated, truncated, info = envs[i].step(actions[i])
             obs[i] = o
             rec = steps[i]
@@ -109,11 +111,22 @@ def rollout(
             if terminated or truncated or (stop_on_success and info["success"]):
                 live[i] = False
         t += 1
+        taken += len(stepped)
+        now = None if agent is None else _stack(obs, key)
+        embed = None
+        if agent is not None and hand_over is not None and (achiever & may_hand_over).any():
+            embed = agent.encode_goal(now)
+            dist = agent.goal_distance(embed, goal_embed).cpu().numpy()
+            done = (t >= hand_over.goal_steps) | (dist < hand_over.threshold)
+            achiever = achiever & ~(may_hand_over & done)
+        if on_step is not None and on_step(taken) and agent is not None:
+            goal_embed, embed = agent.encode_goal(goal_obs), None
         if agent is not None and live.any():
             latent = agent.observe(
                 PolicyState(latent, torch.as_tensor(actions, device=agent.device)),
-                _stack(obs, key),
+                now,
                 np.zeros(n, bool),
+                embed,
             )
     episodes = []
     for i in range(n):

@@ -1,10 +1,12 @@
-"""The run directory: its config.yaml and the check that a resumed run is the same run."""
+"""The run directory: its config.yaml and the checks that a resumed run is the same run, written
+by the same revision of peg."""
 
 from __future__ import annotations
 
 import os
 import tempfile
 from pathlib import Path
+from typing import Any
 
 import yaml
 
@@ -12,20 +14,82 @@ from peg import config as config_lib
 from peg.config import Config
 from peg.errors import ConfigError, PegError, RunDirError
 
+REVISION = 2
+"""What a run directory's episodes and checkpoints mean, saved in config.yaml as `revision`: it
+goes up when a change leaves those of older runs unfit to continue under the new code (a run
+directory without it is revision 1). REVISIONS says what each one changed."""
+REVISIONS = {
+    2: "issue 22 changed the Point Maze's motion and action scaling, the ensemble's input, the "
+    "initialisation, precision and weight decay, the hand-over test, the replay windows and "
+    "when the updates run",
+}
+REVISION_KEY = "revision"
 
-def load_saved_config(logdir: Path) -> Config | None:
-    """The config saved in a run directory, or None for a new run."""
+
+def _read_saved(logdir: Path) -> tuple[Path, Any] | None:
+    """(path, parsed YAML) of a run directory's config.yaml, or None for a new run."""
     path = Path(logdir) / "config.yaml"
     if not path.exists():
         return None
     try:
-        data = yaml.safe_load(path.read_text())
+        return path, yaml.safe_load(path.read_text())
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as e:
+        raise _invalid(path, e) from e
+
+
+def _invalid(path: Path, e: Exception) -> RunDirError:
+    msg = str(e).splitlines()[0]
+    return RunDirError(f"{path} is not a valid peg config ({msg}); fix or move it away")
+
+
+def _revision(path: Path, data: dict[str, Any]) -> int:
+    """The revision a parsed config.yaml names (1 where it names none, as older peg wrote it)."""
+    revision = data.get(REVISION_KEY, 1)
+    if not isinstance(revision, int) or isinstance(revision, bool) or revision < 1:
+        raise _invalid(path, ConfigError(f"revision is {revision!r}, expected an integer >= 1"))
+    return revision
+
+
+def _parse(path: Path, data: Any) -> Config:
+    if isinstance(data, dict):
+        _revision(path, data)
+        data = {k: v for k, v in data.items() if k != REVISION_KEY}
+    try:
         cfg = config_lib.from_dict(data)
         config_lib.validate(cfg)
         return cfg
-    except (OSError, UnicodeDecodeError, yaml.YAMLError, TypeError, PegError) as e:
-        msg = str(e).splitlines()[0]
-        raise RunDirError(f"{path} is not a valid peg config ({msg}); fix or move it away") from e
+    except (TypeError, PegError) as e:
+        raise _invalid(path, e) from e
+
+
+def load_saved_config(logdir: Path) -> Config | None:
+    """The config saved in a run directory, or None for a new run (of any revision: reading
+    an older run's config, e.g. for `peg eval`, is allowed)."""
+    saved = _read_saved(logdir)
+    return None if saved is None else _parse(*saved)
+
+
+def _check_revision(path: Path, data: Any) -> None:
+    """Refuse, in one line, to continue a run directory (its config.yaml at `path`, parsed as
+    `data`) that another revision of peg wrote; a config that is not a mapping is left to
+    `load_saved_config` to report."""
+    if not isinstance(data, dict):
+        return
+    revision = _revision(path, data)
+    if revision == REVISION:
+        return
+    logdir = str(path.parent)
+    if revision > REVISION:
+        raise RunDirError(
+            f"run directory {logdir!r} was written by a newer peg (revision {revision}, this is "
+            f"revision {REVISION}); continue it with that peg, or train in a new logdir"
+        )
+    changes = "; ".join(REVISIONS[r] for r in range(revision + 1, REVISION + 1))
+    raise RunDirError(
+        f"run directory {logdir!r} was written by an older peg (revision {revision}, this is "
+        f"revision {REVISION}: {changes}); its episodes and checkpoints cannot continue under "
+        "this code: train in a new logdir, or finish it with the peg that started it"
+    )
 
 
 def check_writable(logdir: Path) -> None:
@@ -48,13 +112,18 @@ def check_writable(logdir: Path) -> None:
 def check_run_dir(logdir: Path, cfg: Config) -> bool:
     """Check that `logdir` can hold a run of `cfg`, without writing to it. True when resuming.
 
-    A resumed run must have the same config (except fields in RESUMABLE_CHANGES) unless
+    A resumed run must have been written by this REVISION of peg (`--force-config` does not
+    change that) and have the same config (except fields in RESUMABLE_CHANGES) unless
     `cfg.force_config`.
     """
     logdir = Path(logdir)
     check_writable(logdir)
-    saved = load_saved_config(logdir)
-    if saved is not None and not cfg.force_config:
+    found = _read_saved(logdir)
+    if found is None:
+        return False
+    _check_revision(*found)
+    saved = _parse(*found)
+    if not cfg.force_config:
         changed = {
             k: v
             for k, v in config_lib.diff(saved, cfg).items()
@@ -67,16 +136,17 @@ def check_run_dir(logdir: Path, cfg: Config) -> bool:
                 f"config of {str(logdir)!r} differs: {name} was {old!r}, now {new!r}{more}; "
                 "use the same arguments to resume, or --force-config to override"
             )
-    return saved is not None
+    return True
 
 
 def write_config(logdir: Path, cfg: Config) -> None:
-    """Write (or replace) `logdir/config.yaml` atomically."""
+    """Write (or replace) `logdir/config.yaml` atomically, with this peg's REVISION."""
     logdir = Path(logdir)
     logdir.mkdir(parents=True, exist_ok=True)
     path = logdir / "config.yaml"
     tmp = path.with_name("config.yaml.tmp")
-    tmp.write_text(yaml.safe_dump(config_lib.to_dict(cfg), sort_keys=False))
+    data = {REVISION_KEY: REVISION, **config_lib.to_dict(cfg)}
+    tmp.write_text(yaml.safe_dump(data, sort_keys=False))
     os.replace(tmp, path)
 
 

@@ -182,12 +182,25 @@ class Trainer:
         return self.checkpointer.save(self.state(), self.updates)
 
     # ------------------------------------------------------------------------- pieces
-    def updates_due(self) -> int:
-        """Pretraining updates after prefill, then one update every `train_every` env steps."""
+    def updates_due(self, in_flight: int = 0) -> int:
+        """Pretraining updates after prefill, then one update every `train_every` env steps;
+        `in_flight` env steps of the episodes being collected count with those on disk."""
         cfg = self.cfg
-        if self.env_steps < cfg.prefill or self.replay.num_episodes == 0:
+        steps = self.env_steps + in_flight
+        if steps < cfg.prefill or self.replay.num_episodes == 0:
             return 0
-        return cfg.pretrain + (self.env_steps - cfg.prefill) // cfg.train_every
+        return cfg.pretrain + (steps - cfg.prefill) // cfg.train_every
+
+    def train_owed(self, in_flight: int = 0, stoppable: bool = True) -> bool:
+        """Run the updates `updates_due(in_flight)` asks for, their metrics into the window; a
+        stop signal ends them early where `stoppable`. Returns whether any ran."""
+        before = self.updates
+        while self.updates < self.updates_due(in_flight) and not (
+            stoppable and self._stop_signal is not None
+        ):
+            for k, v in self.update().items():
+                self.window.setdefault(k, []).append(v)
+        return self.updates > before
 
     def train_batch(self, recent: bool) -> dict[str, float]:
         cfg = self.cfg
@@ -218,6 +231,10 @@ class Trainer:
         return metrics
 
     def collect(self, random_actions: bool) -> list[dict[str, np.ndarray]]:
+        """One batch of episodes, one per env, written to the replay. With the policies acting,
+        the updates their steps are owed run after each lockstep step, so no policy acts on
+        weights more than one lockstep step behind; a stop signal waits for the batch's end
+        (its episodes depend on those updates)."""
         faults.point("collect")
         n = len(self.envs)
         first = self.episodes
@@ -239,6 +256,7 @@ class Trainer:
             seeds=self.rng.integers(2**31, size=n),
             hand_over=HandOver(ge.goal_steps, ge.subgoal_threshold),
             rng=self.rng,
+            on_step=None if random_actions else lambda taken: self.train_owed(taken, False),
         )
         for ep in episodes:
             try:
@@ -287,10 +305,11 @@ class Trainer:
     def train(self) -> dict[str, Any]:
         """Train until `cfg.steps` env steps; returns the final evaluation.
 
-        Each round: the updates the episodes on disk are owed, then logging, evaluation and
-        checkpoint when due, then one batch of episodes. A SIGINT or SIGTERM ends the current
-        phase (an episode batch, one update, an evaluation), then the run checkpoints and
-        returns; rerunning continues exactly where it stopped.
+        Each round: the updates the episodes on disk are owed (pretraining, or on resume), then
+        logging, evaluation and checkpoint when due, then one batch of episodes with the
+        updates owed during it. A SIGINT or SIGTERM ends the current phase (an episode batch,
+        one update, an evaluation), then the run checkpoints and returns; rerunning continues
+        exactly where it stopped.
         """
         cfg = self.cfg
         old_handlers = {
@@ -301,9 +320,7 @@ class Trainer:
         fps_t, fps_steps, fps_updates = time.time(), self.env_steps, self.updates
         try:
             while True:
-                while self.updates < self.updates_due() and self._stop_signal is None:
-                    for k, v in self.update().items():
-                        self.window.setdefault(k, []).append(v)
+                self.train_owed()
                 if self._stop_signal is not None:
                     break
                 if self.updates > 0:
