@@ -13,19 +13,19 @@ from collections.abc import Callable
 import numpy as np
 
 from peg.bench import env_stepper, steps_per_second
-from peg.envs.pointmaze import PointMazeCore
+from peg.envs.pointmaze import MAX_ACTION, PointMazeCore
 
 
 def core_stepper(n: int, pixel: bool) -> Callable[[], None]:
     core = PointMazeCore()
     rng = np.random.default_rng(0)
-    actions = rng.uniform(-1, 1, size=(64, n, 2))
+    deltas = rng.uniform(-MAX_ACTION, MAX_ACTION, size=(64, n, 2))
     pos = np.zeros((n, 2))
     t = 0
 
     def step() -> None:
         nonlocal pos, t
-        pos = core.step(pos, actions[t % len(actions)])
+        pos = core.step(pos, deltas[t % len(deltas)], rng)
         if pixel:
             core.render(pos, 64)
         t += 1

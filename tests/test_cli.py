@@ -132,4 +132,4 @@ def test_envs_lists_every_environment():
     assert out.returncode == 0
     for name in ("pointmaze", "pointmaze-pixel"):
         assert name in out.stdout
-    assert "Box(-0.95, 0.95, (2,), float32)" in out.stdout
+    assert "Box(-1.0, 1.0, (2,), float32)" in out.stdout

@@ -8,6 +8,7 @@ from importlib.resources import files
 
 import numpy as np
 import pytest
+from gymnasium import spaces
 from gymnasium.utils.env_checker import check_env
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -17,6 +18,7 @@ from peg.envs.pointmaze import (
     AGENT_COLOR,
     EVAL_GOALS,
     GOAL_COLOR,
+    REPULSION,
     WALL_COLOR,
     WALL_MARGIN,
     PointMazeCore,
@@ -37,124 +39,257 @@ def cells(pos: np.ndarray) -> np.ndarray:
     return np.clip(np.floor(pos + 0.5), 0, 9).astype(int)
 
 
-def assert_legal_step(old: np.ndarray, action: np.ndarray, new: np.ndarray) -> None:
-    """The cell transition goes through open boundaries on an x-then-y path, positions stay in the
-    domain, and each axis moves by the clipped action unless a blocked wall stopped it."""
-    assert np.isfinite(new).all()
-    assert ((new >= -0.5) & (new < 9.5)).all()
-    c0, c1 = cells(old), cells(new)
-    step = c1 - c0
-    assert (np.abs(step) <= 1).all()
-    bx = c0[:, 0] + (step[:, 0] > 0)
-    assert not ((step[:, 0] != 0) & LAYOUT.vwall[bx, c0[:, 1]]).any(), "crossed a vertical wall"
-    by = c0[:, 1] + (step[:, 1] > 0)
-    assert not ((step[:, 1] != 0) & LAYOUT.hwall[c1[:, 0], by]).any(), "crossed a horizontal wall"
+# The blocked walls as segments (W, 2 ends, 2 coords), read from the layout arrays.
+WALLS = np.array(
+    [((i - 0.5, y - 0.5), (i - 0.5, y + 0.5)) for i, y in np.argwhere(LAYOUT.vwall)]
+    + [((x - 0.5, j - 0.5), (x + 0.5, j - 0.5)) for x, j in np.argwhere(LAYOUT.hwall)]
+)
 
-    target = old + np.clip(action, -0.95, 0.95)
-    walls = (LAYOUT.vwall, LAYOUT.hwall.T)  # walls[axis][boundary, cell on the other axis]
-    tol = 1e-9
-    # The x move happens in the old row, the y move in the new column.
-    move_other = (c0[:, 1], c1[:, 0])
+
+def orientation(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """Sign of the turn a -> b -> c (broadcast over leading axes; 0: collinear)."""
+    ab, ac = b - a, c - a
+    return np.sign(ab[..., 0] * ac[..., 1] - ab[..., 1] * ac[..., 0])
+
+
+def crossed_walls(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """(N, W): whether segment p[n] -> q[n] properly crosses blocked wall w (each strictly
+    separates the other's ends)."""
+    a, b = p[:, None].astype(np.float64), q[:, None].astype(np.float64)
+    c, d = WALLS[None, :, 0], WALLS[None, :, 1]
+    return (orientation(a, b, c) * orientation(a, b, d) < 0) & (
+        orientation(c, d, a) * orientation(c, d, b) < 0
+    )
+
+
+def wall_distance(pos: np.ndarray) -> np.ndarray:
+    """Distance of each point (N, 2) to the nearest blocked wall beside it (a wall whose extent
+    along the wall, half-open as cells are, contains the point's coordinate there)."""
+    lo, hi = WALLS.min(axis=1)[None], WALLS.max(axis=1)[None]  # (1, W, 2)
+    vertical = (lo[..., 0] == hi[..., 0])[..., None]
+    along = np.where(vertical, [0, 1], [1, 0])  # (1, W, 2): 1 on the axis the wall runs along
+    p = pos[:, None]
+    beside = ((p >= lo) & (p < hi) | (along == 0)).all(-1)
+    dist = (np.abs(p - lo) * (1 - along)).sum(-1)
+    return np.where(beside, dist, np.inf).min(axis=1)
+
+
+def clear_of_walls(p: np.ndarray, q: np.ndarray, gap: float) -> np.ndarray:
+    """Whether the box spanned by p -> q, widened by ``gap``, touches no blocked wall."""
+    lo, hi = np.minimum(p, q)[:, None] - gap, np.maximum(p, q)[:, None] + gap
+    wall_lo, wall_hi = WALLS.min(axis=1)[None], WALLS.max(axis=1)[None]
+    return ~((wall_lo <= hi) & (wall_hi >= lo)).all(-1).any(-1)
+
+
+def assert_legal_step(old: np.ndarray, delta: np.ndarray, new: np.ndarray) -> None:
+    """No wall crossed on the straight path old -> new, the domain kept, no wall closer than the
+    margin; each axis moved by its full component (up to the margin) or stopped just short (less
+    than the 0.01 repulsion) of a wall line that is blocked in a cell the step passed through."""
+    assert np.isfinite(new).all() and ((new > -0.5) & (new < 9.5)).all()
+    crossed = crossed_walls(old, new).any(axis=1)
+    assert not crossed.any(), f"crossed a wall: {old[crossed][:3]} -> {new[crossed][:3]}"
+    assert (wall_distance(new) >= WALL_MARGIN * (1 - 1e-9)).all()
+    # Full moves, up to a push off a wall to the margin (e.g. running exactly along a wall line).
+    full = np.abs(new - (old + delta)) <= WALL_MARGIN * (1 + 1e-9)
     for axis in (0, 1):
-        x, t, c = new[:, axis], target[:, axis], c1[:, axis]
-        lo, hi = c - 0.5 + WALL_MARGIN, c + 0.5 - WALL_MARGIN
-        stopped_lo = walls[axis][c, move_other[axis]] & np.isclose(x, lo, 0, tol) & (t <= lo + tol)
-        stopped_hi = (
-            walls[axis][c + 1, move_other[axis]] & np.isclose(x, hi, 0, tol) & (t >= hi - tol)
-        )
-        # Final-cell walls: never closer than the margin, nudged by at most the margin.
-        final_lo, final_hi = walls[axis][c, c1[:, 1 - axis]], walls[axis][c + 1, c1[:, 1 - axis]]
-        assert not (final_lo & (x < lo - tol)).any() and not (final_hi & (x > hi + tol)).any()
-        near = np.abs(x - t) <= WALL_MARGIN + tol
-        nudged = near & (
-            (final_lo & np.isclose(x, lo, 0, tol)) | (final_hi & np.isclose(x, hi, 0, tol))
-        )
-        free = np.isclose(x, t, rtol=0, atol=1e-12)
-        assert (free | stopped_lo | stopped_hi | nudged).all(), "moved unlike the action and walls"
+        stopped = ~full[:, axis]
+        o, n, d = old[stopped], new[stopped], delta[stopped]
+        direction = np.sign(d[:, axis])
+        # (Pushing on from just short of a wall draws a new repulsion: it may move back.)
+        assert (direction != 0).all() and ((n[:, axis] - o[:, axis]) * direction > -REPULSION).all()
+        # The stop is just short of the boundary line the move was heading to.
+        line = np.floor(n[:, axis] + 0.5) + 0.5 * direction
+        gap = (line - n[:, axis]) * direction
+        assert ((gap > 0) & (gap < REPULSION)).all()
+        # That line is blocked somewhere along the cells the step spanned on the other axis
+        # (up to its target there: a move exactly into a corner stops at a wall beyond it).
+        walls = (LAYOUT.vwall, LAYOUT.hwall.T)[axis]
+        boundary = (line + 0.5).astype(int)
+        other = np.stack([o[:, 1 - axis], n[:, 1 - axis], o[:, 1 - axis] + d[:, 1 - axis]])
+        first, last = cells(other.min(axis=0)), cells(other.max(axis=0))
+        for b, lo, hi in zip(boundary, first, last, strict=True):
+            assert walls[b, lo : hi + 1].any(), "stopped where no wall is"
 
 
-def rollout(pos: np.ndarray, actions: np.ndarray) -> np.ndarray:
-    """Step ``pos`` (N, 2) through ``actions`` (T, N, 2), checking every step."""
-    for action in actions:
-        new = CORE.step(pos, action)
-        assert_legal_step(pos, action, new)
+def rollout(pos: np.ndarray, deltas: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Step ``pos`` (N, 2) through displacements ``deltas`` (T, N, 2), checking every step. A
+    first zero move only puts points closer than the margin to a wall at the margin."""
+    start = CORE.step(pos, np.zeros_like(pos), rng)
+    assert (np.abs(start - pos) <= WALL_MARGIN * (1 + 1e-9)).all()
+    pos = start
+    for delta in deltas:
+        new = CORE.step(pos, delta, rng)
+        assert_legal_step(pos, delta, new)
         pos = new
     return pos
 
 
+# Positions on and next to cell boundaries and corners, and axis-aligned or diagonal pushes.
 boundaries = [k - 0.5 for k in range(11)]
 special_coords = sorted(
-    {b + d for b in boundaries for d in (0.0, 1e-6, -1e-6, WALL_MARGIN, -WALL_MARGIN)}
+    {b + d for b in boundaries for d in (0.0, 1e-6, -1e-6, 0.003, -0.003, WALL_MARGIN)}
     | set(range(10))
 )
 coordinate = st.one_of(
-    st.floats(-0.5, 9.5),
-    st.sampled_from([c for c in special_coords if -0.5 <= c <= 9.5]),
+    st.floats(-0.5, 9.5, exclude_max=True),
+    st.sampled_from([c for c in special_coords if -0.5 <= c < 9.5]),
 )
-action_component = st.one_of(
-    st.floats(-1.5, 1.5),
-    st.sampled_from([0.0, 0.95, -0.95, 1.0, -1.0, 1.5, -1.5, 0.5, -0.5, 0.45, 1e-6, -1e-6]),
+delta_component = st.one_of(
+    st.floats(-0.95, 0.95),
+    st.sampled_from([0.0, 0.95, -0.95, 0.5, -0.5, 0.45, 1e-6, -1e-6, 0.0031, -0.0031]),
 )
 
 
 @settings(max_examples=150, deadline=None)
 @given(
     pos=arrays(np.float64, st.tuples(st.integers(1, 8), st.just(2)), elements=coordinate),
+    seed=st.integers(0, 2**32 - 1),
     data=st.data(),
 )
-def test_random_actions_never_cross_walls(pos: np.ndarray, data: st.DataObject) -> None:
+def test_random_moves_never_cross_walls(pos: np.ndarray, seed: int, data: st.DataObject) -> None:
     steps = data.draw(st.integers(1, 15))
-    actions = data.draw(arrays(np.float64, (steps, len(pos), 2), elements=action_component))
-    rollout(pos, actions)
+    deltas = data.draw(arrays(np.float64, (steps, len(pos), 2), elements=delta_component))
+    rollout(pos, deltas, np.random.default_rng(seed))
 
 
-push_actions = [
+push_deltas = [
     (sx * ax, sy * ay)
-    for ax, ay in [(0.95, 0.0), (0.95, 0.95), (0.95, 1e-7), (0.95, 0.3), (0.05, 0.95), (1.0, 0.5)]
+    for ax, ay in [(0.95, 0.0), (0.95, 0.95), (0.95, 1e-7), (0.95, 0.3), (0.05, 0.95), (0.6, 0.59)]
     for sx in (1, -1)
     for sy in (1, -1)
-] + [(ay, ax) for ax, ay in [(0.95, 1e-7), (0.95, 0.3), (1.0, 0.5)]]
+] + [(ay, ax) for ax, ay in [(0.95, 1e-7), (0.95, 0.3), (0.6, 0.59)]]
 
 
 @settings(max_examples=150, deadline=None)
 @given(
     cell=st.tuples(st.integers(0, 9), st.integers(0, 9)),
-    offset=st.tuples(st.sampled_from([-0.5, -0.2, 0.0, 0.2, 0.5 - 1e-6])),
-    pushes=st.lists(st.tuples(st.sampled_from(push_actions), st.integers(1, 4)), max_size=12),
+    offset=st.tuples(st.sampled_from([-0.5, -0.2, 0.0, 0.2, 0.5 - 1e-6, 0.5 - 0.004])),
+    pushes=st.lists(st.tuples(st.sampled_from(push_deltas), st.integers(1, 4)), max_size=12),
 )
 def test_pushing_along_walls_and_into_corners(
     cell: tuple[int, int], offset: tuple[float], pushes: list[tuple[tuple[float, float], int]]
 ) -> None:
     pos = np.array([cell], dtype=np.float64) + offset[0]
-    actions = [a for a, repeat in pushes for _ in range(repeat)]
-    if actions:
-        rollout(pos, np.array(actions, dtype=np.float64)[:, None, :])
+    deltas = [d for d, repeat in pushes for _ in range(repeat)]
+    if deltas:
+        rollout(pos, np.array(deltas, dtype=np.float64)[:, None, :], np.random.default_rng(0))
 
 
 def test_many_random_points_never_cross_walls() -> None:
+    """Thousands of random and wall-hugging moves from all over the maze and from next to every
+    cell corner."""
     rng = np.random.default_rng(0)
-    pos = rng.uniform(-0.5, 9.5, size=(2048, 2))
-    actions = rng.uniform(-1.2, 1.2, size=(150, 2048, 2))
-    # Every third step is a max-size axis-aligned push, which runs points along walls.
-    actions[::3] = 0.95 * np.sign(actions[::3]) * (rng.random((50, 2048, 1)) < [0.5, 0.5])
-    rollout(pos, actions)
+    corners = np.array([(i - 0.5, j - 0.5) for i in range(1, 10) for j in range(1, 10)])
+    near_corners = np.repeat(corners, 8, axis=0) + rng.uniform(-0.02, 0.02, (648, 2))
+    pos = np.concatenate([rng.uniform(-0.5, 9.5, (1400, 2)), near_corners])
+    deltas = rng.uniform(-0.95, 0.95, size=(60, len(pos), 2))
+    # Every other step pushes along an axis (runs along walls), every third diagonally.
+    push = rng.random((60, len(pos), 1)) < [0.5, 0.5]
+    deltas[::2] = 0.95 * np.sign(deltas[::2]) * push[::2]
+    deltas[::3] = 0.95 * np.sign(deltas[::3]) * rng.uniform(0.5, 1.0, (20, len(pos), 1))
+    rollout(pos, deltas, rng)
 
 
-def test_sliding_and_corners() -> None:
-    m = WALL_MARGIN
-    cases = {
-        # diagonal into the outer bottom wall slides along it
-        ((0.0, 0.0), (0.3, -0.95)): (0.3, -0.5 + m),
-        ((0.0, 0.0), (-0.95, -0.95)): (-0.5 + m, -0.5 + m),
-        # vertical wall between (2, 0) and (3, 0); the boundary above (2, 0) is open
-        ((2.0, 0.0), (0.95, 0.6)): (2.5 - m, 0.6),
-        ((9.0, 9.0), (0.95, 0.95)): (9.5 - m, 9.5 - m),
-        # exactly on the open boundary between (0, 0) and (1, 0), unclipped action
-        ((0.5, 0.0), (-2.0, 0.0)): (-0.45, 0.0),
-    }
-    for (pos, action), expected in cases.items():
-        new = CORE.step(np.array([pos]), np.array([action]))[0]
-        np.testing.assert_allclose(new, expected, rtol=0, atol=1e-12)
+def test_move_clear_of_walls_is_taken_in_full() -> None:
+    rng = np.random.default_rng(1)
+    pos = rng.uniform(-0.5, 9.5, (20000, 2))
+    delta = rng.uniform(-0.95, 0.95, (20000, 2))
+    clear = clear_of_walls(pos, pos + delta, 0.02)
+    assert clear.sum() > 1000
+    new = CORE.step(pos[clear], delta[clear], rng)
+    np.testing.assert_array_equal(new, pos[clear] + delta[clear])
+
+
+def test_stop_at_a_wall_is_a_random_repulsion_below_001() -> None:
+    """Straight into the blocked wall between cells (2, 0) and (3, 0) at x = 2.5: the point stops
+    short of it by a repulsion spread over [0, 0.01) (at least the margin), y unchanged."""
+    rng = np.random.default_rng(2)
+    pos = np.stack([rng.uniform(1.6, 2.4, 5000), rng.uniform(-0.4, 0.4, 5000)], axis=1)
+    new = CORE.step(pos, np.tile([0.95, 0.0], (5000, 1)), rng)
+    gap = 2.5 - new[:, 0]
+    assert ((gap >= WALL_MARGIN) & (gap < REPULSION)).all()
+    assert gap.min() < 1e-4 and gap.max() > 0.0099 and abs(gap.mean() - 0.005) < 2e-4
+    np.testing.assert_array_equal(new[:, 1], pos[:, 1])
+
+
+def test_diagonal_into_a_wall_slides_with_the_parallel_component() -> None:
+    cases = [
+        # the wall at x = 2.5 blocks the x move; the top of (2, 0) is open: y goes on in full
+        ((2.0, 0.0), (0.95, 0.6), (2.5, 0.6), 0),
+        # the outer bottom wall blocks y; x in full
+        ((0.0, 0.0), (0.3, -0.95), (0.3, -0.5), 1),
+        # the top of (1, 0) blocks y at y = 0.5, after crossing x = 0.5 open: x in full
+        ((0.2, 0.2), (0.9, 0.6), (1.1, 0.5), 1),
+        # into the outer corner of (9, 9): y stops first, the slide along x stops at x = 9.5
+        ((9.2, 9.1), (0.5, 0.9), (9.5, 9.5), None),
+    ]
+    for pos, delta, wall, axis in cases:
+        new = CORE.step(np.array([pos]), np.array([delta]), np.random.default_rng(0))[0]
+        gap = np.abs(np.array(wall) - new)
+        stopped = [0, 1] if axis is None else [axis]
+        assert ((gap[stopped] >= WALL_MARGIN) & (gap[stopped] < REPULSION)).all(), (pos, new)
+        if axis is not None:
+            np.testing.assert_allclose(new[1 - axis], wall[1 - axis], rtol=0, atol=1e-12)
+
+
+def test_no_slip_past_a_wall_end() -> None:
+    """A move that crosses x = 3.5 into column 4 and 3e-5 later y = 4.5, blocked above (4, 4): the
+    original's look-up of the cell at 0.999 of the way lets this one through; here it stops."""
+    pos, delta = np.array([[3.04901106, 4.04897782]]), np.array([[0.512162, 0.512162]])
+    assert LAYOUT.hwall[4, 5] and not LAYOUT.hwall[3, 5] and not LAYOUT.vwall[4, 4]
+    new = CORE.step(pos, delta, np.random.default_rng(0))
+    assert_legal_step(pos, delta, new)
+    assert new[0, 1] < 4.5
+    np.testing.assert_allclose(new[0, 0], pos[0, 0] + delta[0, 0], rtol=0, atol=1e-12)
+
+
+def test_no_slip_through_a_corner() -> None:
+    """Moves exactly onto a cell corner where walls meet stop short of it: at (0.5, 0.5) the walls
+    of (1, 1) meet and the start cell's sides are open (the original passes between them); at
+    (1.5, 0.5) the top of (1, 0) and the left of (2, 1)."""
+    assert LAYOUT.vwall[1, 1] and LAYOUT.hwall[1, 1]
+    assert not LAYOUT.vwall[1, 0] and not LAYOUT.hwall[0, 1] and LAYOUT.vwall[2, 1]
+    cases = [((0.0, 0.0), (0.5, 0.5)), ((0.2, 0.2), (0.5, 0.5)), ((1.0, 0.0), (1.5, 0.5))]
+    for pos, corner in cases:
+        start = np.array([pos])
+        delta = np.array([corner]) - start
+        new = CORE.step(start, delta, np.random.default_rng(0))
+        assert (new < corner).all(), (pos, new)
+        assert_legal_step(start, delta, new)
+
+
+class FixedRandom:
+    """A stand-in generator whose every draw is 0.37."""
+
+    def random(self, size: int) -> np.ndarray:
+        return np.full(size, 0.37)
+
+
+def test_vectorised_core_equals_single_points() -> None:
+    rng = np.random.default_rng(1)
+    pos = rng.uniform(-0.5, 9.5, size=(64, 2))
+    for _ in range(20):
+        delta = rng.uniform(-0.95, 0.95, size=(64, 2))
+        batched = CORE.step(pos, delta, FixedRandom())
+        single = np.concatenate(
+            [CORE.step(p[None], d[None], FixedRandom()) for p, d in zip(pos, delta, strict=True)]
+        )
+        np.testing.assert_array_equal(batched, single)
+        images = CORE.render(batched)
+        np.testing.assert_array_equal(images[[5, 40]], CORE.render(batched[[5, 40]]))
+        pos = batched
+
+
+def test_core_rejects_bad_input() -> None:
+    rng = np.random.default_rng(0)
+    with pytest.raises(ValueError):
+        CORE.step(np.zeros((3, 2)), np.zeros((2, 2)), rng)
+    for pos in ([10.0, 0.0], [9.5, 0.0], [0.0, -0.6]):
+        with pytest.raises(ValueError):
+            CORE.step(np.array([pos]), np.zeros((1, 2)), rng)
+    for delta in ([np.nan, 0.0], [0.96, 0.0], [0.0, -1.0]):
+        with pytest.raises(ValueError):
+            CORE.step(np.zeros((1, 2)), np.array([delta]), rng)
 
 
 def test_layout_walls_match_text() -> None:
@@ -190,7 +325,7 @@ def test_dynamics_connectivity_matches_layout() -> None:
     centres = np.array([(x, y) for x in range(10) for y in range(10)], dtype=np.float64)
     neighbours: dict[tuple[int, int], list[tuple[int, int]]] = {}
     for push in [(0.95, 0), (-0.95, 0), (0, 0.95), (0, -0.95)]:
-        ends = cells(CORE.step(centres, np.tile(push, (100, 1))))
+        ends = cells(CORE.step(centres, np.tile(push, (100, 1)), np.random.default_rng(0)))
         for start, end in zip(centres.astype(int), ends, strict=True):
             if (end != start).any():
                 neighbours.setdefault(tuple(start), []).append(tuple(end))
@@ -219,30 +354,6 @@ def test_eval_goals_match_layout_marks_and_order() -> None:
     assert [tuple(g) for g in EVAL_GOALS.astype(int)] == order
     assert set(order) == marks == set(LAYOUT.goal_cells)
     np.testing.assert_array_equal(PointMazeEnv().eval_goals(), EVAL_GOALS)
-
-
-def test_vectorised_core_equals_single_points() -> None:
-    rng = np.random.default_rng(1)
-    pos = rng.uniform(-0.5, 9.5, size=(64, 2))
-    for _ in range(20):
-        action = rng.uniform(-1.2, 1.2, size=(64, 2))
-        batched = CORE.step(pos, action)
-        single = np.concatenate(
-            [CORE.step(p[None], a[None]) for p, a in zip(pos, action, strict=True)]
-        )
-        np.testing.assert_array_equal(batched, single)
-        images = CORE.render(batched)
-        np.testing.assert_array_equal(images[[5, 40]], CORE.render(batched[[5, 40]]))
-        pos = batched
-
-
-def test_core_rejects_bad_input() -> None:
-    with pytest.raises(ValueError):
-        CORE.step(np.zeros((3, 2)), np.zeros((2, 2)))
-    with pytest.raises(ValueError):
-        CORE.step(np.array([[10.0, 0.0]]), np.zeros((1, 2)))
-    with pytest.raises(ValueError):
-        CORE.step(np.zeros((1, 2)), np.array([[np.nan, 0.0]]))
 
 
 def agent_centroid(image: np.ndarray) -> np.ndarray:
@@ -283,13 +394,80 @@ def test_background_walls_match_layout() -> None:
                 assert runs.max() <= 2
 
 
-def test_start_is_inside_cell_zero() -> None:
+def test_start_is_in_cell_zero_away_from_its_walls() -> None:
+    """Uniform in cell (0, 0), at least 0.05 from its walls (its left and bottom ones, the outer
+    walls; its right and top sides are open): a 0.05 probe towards the sides it lies on crosses
+    no wall."""
     env = PointMazeEnv()
-    for seed in range(200):
-        _, info = env.reset(seed=seed)
-        state = info["state"]
-        assert state.dtype == np.float32 and state.shape == (2,)
-        assert (np.abs(state) < 0.5).all()
+    starts = np.array([env.reset(seed=seed)[1]["state"] for seed in range(2000)])
+    assert starts.dtype == np.float32
+    assert not LAYOUT.vwall[1, 0] and not LAYOUT.hwall[0, 1]
+    assert ((starts >= -0.45 - 1e-7) & (starts < 0.5)).all()
+    assert (starts.min(axis=0) < -0.44).all() and (starts.max(axis=0) > 0.49).all()
+    probe = starts + 0.05 * np.sign(starts)
+    assert not crossed_walls(starts, probe).any()
+    # near the open corner (0.5, 0.5) the probe enters (1, 1), walled on its left and bottom
+    assert LAYOUT.vwall[1, 1] and LAYOUT.hwall[1, 1]
+    assert not (starts > 0.45).all(axis=1).any()
+    np.testing.assert_allclose(starts.mean(axis=0), 0.02, atol=0.03)
+
+
+def test_actions_scale_linearly_to_095() -> None:
+    """The action space is [-1, 1], mapped linearly onto displacements of 0.95 per unit: a = 1
+    moves 0.95, a = 0.5 moves 0.475, and 0.96-1 move differently (no dead zone). A move up from
+    the start stays below the open top of (0, 0)'s upper neighbour (y = 1.5), so it is free."""
+    env = PointMazeEnv()
+    assert env.action_space == spaces.Box(-1.0, 1.0, (2,), np.float32)
+    for a in (1.0, 0.5, 0.99, 0.97, 0.96, 0.1):
+        start = env.reset(seed=4)[1]["state"].astype(np.float64)
+        state = env.step(np.float32([0.0, a]))[4]["state"]
+        np.testing.assert_allclose(state - start, [0.0, 0.95 * np.float32(a)], atol=1e-6)
+    np.testing.assert_array_equal(env.physical_action(np.float32([1, -1])), [0.95, -0.95])
+    np.testing.assert_array_equal(env.physical_action(np.float32([0.5, -0.25])), [0.475, -0.2375])
+    # outside the action space: clipped to it
+    np.testing.assert_array_equal(env.physical_action(np.array([3.0, -1.5])), [0.95, -0.95])
+
+
+def test_env_steps_never_cross_walls() -> None:
+    """The env's float32 states: random actions in [-1, 1] and pushes with |a| = 1."""
+    env = PointMazeEnv()
+    rng = np.random.default_rng(5)
+    pushes = np.array([(1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (-1, 1), (1, -1), (-1, -1)])
+    old, new = [], []
+    for seed in range(60):
+        state = env.reset(seed=seed)[1]["state"]
+        for t in range(50):
+            action = rng.uniform(-1, 1, 2) if t % 2 else pushes[rng.integers(8)]
+            _, _, _, _, info = env.step(np.float32(action))
+            old.append(state)
+            state = info["state"]
+            new.append(state)
+    old, new = np.array(old), np.array(new)
+    assert not crossed_walls(old, new).any()
+    assert (wall_distance(new.astype(np.float64)) >= WALL_MARGIN * 0.9).all()
+    assert len({tuple(cells(s)) for s in new}) > 15
+
+
+def test_episodes_reproduce_per_seed() -> None:
+    """Same seed, same actions: bit-identical states, repulsions included; another seed differs."""
+    actions = np.random.default_rng(6).uniform(-1, 1, (50, 2)).astype(np.float32)
+    actions[::2] = np.sign(actions[::2])  # pushes into walls: many repulsion draws
+
+    def states(seed: int) -> np.ndarray:
+        env = PointMazeEnv()
+        first = env.reset(seed=seed)[1]["state"]
+        return np.array([first] + [env.step(a)[4]["state"] for a in actions])
+
+    np.testing.assert_array_equal(states(3), states(3))
+    assert not np.array_equal(states(3), states(4))
+    # two envs stepped in turn keep their own streams
+    a, b = PointMazeEnv(), PointMazeEnv()
+    a.reset(seed=3)
+    b.reset(seed=3)
+    for action in actions:
+        sa, sb = a.step(action)[4]["state"], b.step(action)[4]["state"]
+        np.testing.assert_array_equal(sa, sb)
+    np.testing.assert_array_equal(sa, states(3)[-1])
 
 
 def test_reset_goals() -> None:

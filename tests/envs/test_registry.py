@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from peg.envs import registry
+from peg.envs.base import GoalEnv
 from peg.envs.pointmaze import PointMazeEnv
 from peg.envs.registry import EnvInfo, describe_envs, env_info, env_names, make_env
 from peg.errors import MissingExtraError, PegError, UnknownNameError
@@ -33,6 +35,26 @@ def test_info_matches_the_made_env(name: str) -> None:
     assert len(env.eval_goals()) == info.num_eval_goals
     assert str(env.action_space) == info.action_space
     assert info.extra is None
+
+
+def test_every_action_space_is_the_policys_range() -> None:
+    """The agent acts in [-1, 1] in every env; each env maps that onto its own physical range."""
+    for info in registry.ENV_SPECS.values():
+        assert info.action_space.startswith("Box(-1.0, 1.0, ("), info.name
+
+
+def test_physical_action_is_linear_and_exact_identity_for_unit_ranges() -> None:
+    class UnitEnv(GoalEnv):
+        pass
+
+    actions = np.array([-1.0, -0.3, -0.0, 1e-30, 0.7, 1.0])
+    np.testing.assert_array_equal(UnitEnv().physical_action(actions), actions)
+
+    class OffsetEnv(GoalEnv):
+        action_range = (0.0, 4.0)
+
+    np.testing.assert_array_equal(OffsetEnv().physical_action(actions[[0, 4, 5]]), [0, 3.4, 4])
+    np.testing.assert_array_equal(OffsetEnv().physical_action(np.array([-2.0, 5.0])), [0, 4])
 
 
 def test_describe_envs() -> None:

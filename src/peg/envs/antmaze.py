@@ -154,7 +154,7 @@ class AntMazeEnv(GoalEnv):
         return self.set_goal(self.reset_goal(options))
 
     def _advance(self, action: np.ndarray) -> None:
-        self.data.ctrl[:] = np.clip(action, -1.0, 1.0)
+        self.data.ctrl[:] = action
         mujoco.mj_step(self.model, self.data, nstep=FRAME_SKIP)
 
     def render(self) -> np.ndarray | None:

@@ -19,12 +19,19 @@ class GoalEnv(gym.Env):
     state vectors with bounds ``goal_low``/``goal_high``; ``reset(options={"goal": g})`` sets the
     episode's goal from such a vector (a random evaluation goal when none is given). ``info`` always
     carries ``"state"`` (the underlying state vector, also for pixel variants) and ``"success"``.
+
+    Actions: every env's ``action_space`` is a ``Box`` in [-1, 1] (the policy's range); `step`
+    maps an action linearly onto the env's physical range `action_range` (the original's
+    ``NormalizeAction``), so every action in [-1, 1] has its own effect (no dead zone). Envs whose
+    physical range is [-1, 1] get the action unchanged.
     """
 
     obs_key: str  # "state" or "image"
     episode_length: int
     goal_low: np.ndarray
     goal_high: np.ndarray
+    action_range: tuple[float, float] = (-1.0, 1.0)
+    """The physical range (per dimension) onto which `step` maps the actions' [-1, 1]."""
 
     def eval_goals(self) -> np.ndarray:
         """The fixed evaluation goals, shape (num_goals, goal_dim), in the paper's order."""
@@ -113,8 +120,9 @@ class GoalEnv(gym.Env):
     def step(
         self, action: np.ndarray
     ) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
-        """Check the action's shape, advance the simulator (`_advance`) and count the step;
-        reward 1 on success, never terminated, truncated after `episode_length` steps.
+        """Check the action's shape, advance the simulator (`_advance`) by its `physical_action`
+        and count the step; reward 1 on success, never terminated, truncated after
+        `episode_length` steps.
 
         Subclasses using it keep `_steps` and `state`, and may override `_info(state)` and
         `_observation(state)`."""
@@ -122,7 +130,7 @@ class GoalEnv(gym.Env):
         shape = self.action_space.shape
         if action.shape != shape:
             raise ValueError(f"action must have shape {shape}, got {action.shape}")
-        self._advance(action)
+        self._advance(self.physical_action(action))
         self._steps += 1
         state = self.state
         info = self._info(state)
@@ -137,8 +145,17 @@ class GoalEnv(gym.Env):
         """The info dict `step` and `set_goal` return: the state and the success rule."""
         return {"state": state, "success": self.success(state, self._goal)}
 
+    def physical_action(self, action: np.ndarray) -> np.ndarray:
+        """The physical action (float64) of an action in [-1, 1]: mapped linearly onto
+        `action_range`, exactly the action itself where that is [-1, 1]. Actions outside the
+        action space are first clipped to it (the policy's and the random prefill's lie inside)."""
+        low, high = self.action_range
+        action = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
+        return (high + low) / 2 + (high - low) / 2 * action
+
     def _advance(self, action: np.ndarray) -> None:
-        """Move the simulator by one agent step (float64 action of the action space's shape)."""
+        """Move the simulator by one agent step: ``action`` is the physical action (float64, of
+        the action space's shape, within `action_range`)."""
         raise NotImplementedError
 
     def reset_goal(self, options: dict[str, Any] | None) -> np.ndarray:

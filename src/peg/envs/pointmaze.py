@@ -2,9 +2,31 @@
 
 Cells are unit squares centred on integer (x, y), x, y in 0..9, so the domain is
 [-0.5, 9.5]^2. The cell of a position is ``floor(p + 0.5)`` per axis (clipped to 0..9 so the
-upper domain edge 9.5 belongs to cell 9). A step moves along x first, then along y; a blocked cell
-boundary stops the motion on that axis, so the point slides along walls. The wall layout is the
-package data file ``peg/data/pointmaze_layout.txt``.
+upper domain edge 9.5 belongs to cell 9). The wall layout is the package data file
+``peg/data/pointmaze_layout.txt``.
+
+Motion is the original's (``Maze.move`` of the Sibling Rivalry toy maze that PEG uses): a step
+moves along the straight segment p -> p + d; at the first wall that the segment crosses it stops,
+short of the wall by a repulsion uniform in [0, 0.01) on the blocked axis, and goes on with the
+rest of the displacement's component parallel to that wall (which may stop at a second wall).
+So no step crosses a wall, not even next to a corner. The start is uniform in cell (0, 0),
+redrawn until it is at least 0.05 from the cell's walls on the sides it lies towards. Actions in
+[-1, 1] map linearly onto displacements in [-0.95, 0.95] (the original's ``NormalizeAction``).
+
+Deliberate differences from the original, none of them visible in practice:
+
+- Which row or column a crossing is checked in is decided exactly. The original looks the cell up
+  at 0.999 of the way to the crossing, so a segment passing within about 0.001 of a wall's end
+  can cross that wall; and a move exactly through a cell corner is checked on both sides of the
+  corner here, where the original checks only the start cell's walls (passing between two walls
+  that meet at the corner).
+- No position ends closer than ``WALL_MARGIN`` = 1e-5 to a blocked wall of its cell (a repulsion
+  below 1e-5, or a free move ending that close, is pushed back to it), so the float32 state
+  reported to agents is never on or beyond a wall line. Since a stop leaves motion only along
+  the wall, a step stops at most twice; the original's limit of 3 stops (after which it would
+  stop on the wall line itself) never binds.
+- Actions outside [-1, 1] are clipped to it (the original would move further); no policy or
+  random prefill action lies there.
 """
 
 from __future__ import annotations
@@ -13,7 +35,7 @@ from collections import deque
 from dataclasses import dataclass
 from functools import cache
 from importlib.resources import files
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from gymnasium import spaces
@@ -26,9 +48,14 @@ HIGH = MAZE_SIZE - 0.5
 MAX_ACTION = 0.95
 EPISODE_LENGTH = 50
 SUCCESS_DISTANCE = 0.15
+REPULSION = 0.01
+START_WALL_DISTANCE = 0.05
 # Distance kept from blocked walls. Well above float32 resolution on [-0.5, 9.5] (~1e-6), so the
 # float32 state reported to agents never lies on the wrong side of a wall.
 WALL_MARGIN = 1e-5
+# How far below the next cell's boundary a stop is kept so that ``floor(p + 0.5)`` is its cell
+# (the float just below c + 0.5 is not enough: adding 0.5 rounds it up).
+CELL_INSIDE = 1e-9
 IMAGE_SIZE = 64
 HUMAN_IMAGE_SIZE = 256
 
@@ -150,47 +177,126 @@ def cell_of(pos: np.ndarray) -> np.ndarray:
     return np.clip(np.floor(pos + 0.5), 0, MAZE_SIZE - 1).astype(np.int64)
 
 
+class Crossings(NamedTuple):
+    """Where the straight moves p -> p + d of N points cross cell boundaries: at most one per axis,
+    as every displacement is below 1. Arrays (N, 2), one column per axis."""
+
+    cell: np.ndarray
+    """The start cell (float)."""
+    step: np.ndarray
+    """-1, 0 or 1: the boundary crossed along the axis (0: none)."""
+    line: np.ndarray
+    """The coordinate of that boundary."""
+    frac: np.ndarray
+    """The fraction of the move at which it is crossed (inf: none)."""
+    blocked: np.ndarray
+    """Whether there is a wall where the move crosses it."""
+
+
 class PointMazeCore:
     """Vectorised Point Maze dynamics and rendering for N points at once."""
 
     def __init__(self, layout: MazeLayout | None = None) -> None:
         self.layout = layout if layout is not None else load_layout()
+        # walls[axis][i, k]: the boundary at coordinate i - 0.5 along `axis`, in cell k of the
+        # other axis, is blocked.
+        self._walls = (self.layout.vwall, self.layout.hwall.T)
         self._backgrounds: dict[int, np.ndarray] = {}
 
-    def step(self, pos: np.ndarray, action: np.ndarray) -> np.ndarray:
-        """Move points ``pos`` (N, 2) by displacements ``action`` (N, 2), clipped to
-        [-0.95, 0.95], x first then y, stopping at walls. Returns new float64 positions (N, 2)."""
+    def crossings(self, pos: np.ndarray, delta: np.ndarray) -> Crossings:
+        """The cell boundaries that the straight moves from ``pos`` (N, 2) by ``delta`` (N, 2)
+        (components below 1) cross, each checked for a wall in the cell row or column that the
+        move is in just before it (the original's ``Maze.move`` looks that cell up at 0.999 of
+        the way to the crossing; here it is exact, and a move through a corner is checked in
+        both)."""
+        cell = np.floor(pos + 0.5)
+        step = np.floor(pos + delta + 0.5) - cell
+        line = cell + 0.5 * step
+        frac = np.divide(line - pos, delta, out=np.full_like(pos, np.inf), where=step != 0)
+        # The cell along the other axis just before each crossing: moved on if the other
+        # axis' boundary was crossed earlier. A move exactly through a cell corner is checked
+        # on both sides of it (a wall ending at the corner blocks it).
+        boundary = (cell + (step > 0)).astype(np.int64)
+        before = self._wall_at(boundary, cell[:, ::-1] + step[:, ::-1] * (frac[:, ::-1] < frac))
+        beyond = self._wall_at(boundary, cell[:, ::-1] + step[:, ::-1])
+        blocked = (before | (beyond & (frac[:, ::-1] == frac))) & (step != 0)
+        return Crossings(cell, step, line, frac, blocked)
+
+    def _wall_at(self, boundary: np.ndarray, other: np.ndarray) -> np.ndarray:
+        """(N, 2): whether boundary ``boundary[:, axis]`` along each axis is blocked in cell
+        ``other[:, axis]`` of the other axis (clipped to the maze)."""
+        other = np.clip(other, 0, self.layout.size - 1).astype(np.int64)
+        return np.stack(
+            [self._walls[axis][boundary[:, axis], other[:, axis]] for axis in (0, 1)], axis=1
+        )
+
+    def step(self, pos: np.ndarray, delta: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Move points ``pos`` (N, 2) by displacements ``delta`` (N, 2, components in
+        [-0.95, 0.95]) as the original's ``Maze.move``: along the straight segment to the first
+        wall it crosses, stopping short of it by a repulsion uniform in [0, 0.01) (drawn from
+        ``rng``, one draw per stop) on the blocked axis, then on with the rest of the component
+        parallel to the wall. Returns new float64 positions (N, 2), never within `WALL_MARGIN`
+        of a wall of their cell."""
         pos = np.asarray(pos, dtype=np.float64)
-        action = np.asarray(action, dtype=np.float64)
-        if pos.ndim != 2 or pos.shape[1] != 2 or action.shape != pos.shape:
+        delta = np.asarray(delta, dtype=np.float64)
+        if pos.ndim != 2 or pos.shape[1] != 2 or delta.shape != pos.shape:
             raise ValueError(
-                f"expected pos and action of shape (N, 2), got {pos.shape}, {action.shape}"
+                f"expected pos and delta of shape (N, 2), got {pos.shape}, {delta.shape}"
             )
-        if not np.isfinite(action).all():
-            raise ValueError("actions must be finite")
-        if not ((pos >= LOW) & (pos <= HIGH)).all():
-            raise ValueError(f"positions must lie in [{LOW}, {HIGH}]")
-        action = np.clip(action, -MAX_ACTION, MAX_ACTION)
-        new = pos.copy()
-        cell = cell_of(pos)
-        walls = (self.layout.vwall, self.layout.hwall.T)  # [axis][i, other]: boundary at i - 0.5
-        # Along each axis |a| < 1, so a move crosses at most one cell boundary.
+        if not (np.abs(delta) <= MAX_ACTION).all():  # also rejects NaN
+            raise ValueError(f"displacements must be finite and within +-{MAX_ACTION}")
+        if not ((pos >= LOW) & (pos < HIGH)).all():
+            raise ValueError(f"positions must lie in [{LOW}, {HIGH})")
+        # A stop leaves motion only along the wall it stopped at, so a move stops at most twice
+        # (the original's limit of 3 stops never binds).
+        for _ in range(2):
+            c = self.crossings(pos, delta)
+            frac = np.where(c.blocked, c.frac, np.inf)
+            # Ties (a move exactly into a corner) in the original's order: the y wall when
+            # moving down, else the x wall.
+            tie = frac[:, 0] == frac[:, 1]
+            axis = np.where(tie, delta[:, 1] < 0, frac[:, 1] < frac[:, 0]).astype(np.int64)
+            rows = np.arange(len(pos))
+            first = frac[rows, axis]
+            hit = np.flatnonzero(first < np.inf)
+            new = pos + delta
+            if not len(hit):
+                return self._off_walls(new)
+            a, r = axis[hit], first[hit, None]
+            stop = pos[hit] + r * delta[hit]
+            repulsion = REPULSION * rng.random(len(hit))
+            stop[np.arange(len(hit)), a] = c.line[hit, a] - np.sign(delta[hit, a]) * repulsion
+            # Keep the stop in the cell the move is in at the crossing (float rounding of
+            # p + r * d may not; a zero repulsion would leave it on the wall line).
+            cell = c.cell[hit] + c.step[hit] * (c.frac[hit] < r)
+            new[hit] = np.clip(stop, cell - 0.5, cell + 0.5 - CELL_INSIDE)
+            rest = np.zeros_like(delta)
+            rest[hit] = (1 - r) * delta[hit]
+            rest[hit, a] = 0.0
+            pos, delta = new, rest
+        return self._off_walls(pos)
+
+    def _off_walls(self, pos: np.ndarray) -> np.ndarray:
+        """``pos`` kept at least `WALL_MARGIN` from the blocked walls of its cell."""
+        cell = np.floor(pos + 0.5).astype(np.int64)
         for axis in (0, 1):
             c, other = cell[:, axis], cell[:, 1 - axis]
-            moved = new[:, axis] + action[:, axis]
-            crossing = np.floor(moved + 0.5).astype(np.int64) - c  # -1, 0 or 1
-            blocked = (crossing != 0) & walls[axis][c + (crossing > 0), other]
-            stop = np.where(crossing > 0, c + 0.5 - WALL_MARGIN, c - 0.5 + WALL_MARGIN)
-            new[:, axis] = np.where(blocked, stop, moved)
-            cell[:, axis] = np.where(blocked, c, c + crossing)
-        # Keep the margin from every blocked wall of the final cell: an x move can end next to
-        # a wall of the row that the y move then enters.
-        for axis in (0, 1):
-            c, other = cell[:, axis], cell[:, 1 - axis]
-            lo = np.where(walls[axis][c, other], c - 0.5 + WALL_MARGIN, -np.inf)
-            hi = np.where(walls[axis][c + 1, other], c + 0.5 - WALL_MARGIN, np.inf)
-            new[:, axis] = np.clip(new[:, axis], lo, hi)
-        return new
+            lo = np.where(self._walls[axis][c, other], c - 0.5 + WALL_MARGIN, -np.inf)
+            hi = np.where(self._walls[axis][c + 1, other], c + 0.5 - WALL_MARGIN, np.inf)
+            pos[:, axis] = np.clip(pos[:, axis], lo, hi)
+        return pos
+
+    def sample_start(self, rng: np.random.Generator) -> np.ndarray:
+        """A start position (2,) as the original's ``Maze.sample_start``: uniform in the start
+        cell, redrawn until a move of 0.05 per axis towards the side it lies on crosses no wall
+        (so at least 0.05 from the cell's walls on those sides)."""
+        centre = np.asarray(self.layout.start_cell, dtype=np.float64)
+        while True:
+            shift = rng.uniform(-0.5, 0.5, 2)
+            pos = centre + shift
+            probe = START_WALL_DISTANCE * np.sign(shift)
+            if not self.crossings(pos[None], probe[None]).blocked.any():
+                return pos
 
     def background(self, size: int = IMAGE_SIZE) -> np.ndarray:
         """The floor-and-walls image (size, size, 3), cached per size (read-only)."""
@@ -273,11 +379,13 @@ class PointMazeEnv(GoalEnv):
 
     Observations: ``{"state": (x, y), "goal": (x, y)}`` float32, or 64x64x3 uint8 top-down images
     ``{"image", "goal"}`` where the goal image shows the agent at the goal. Actions are 2-d
-    displacements in [-0.95, 0.95]. Episodes truncate after 50 steps and never terminate; the
-    reward is 1.0 on success (L2 distance to the goal < 0.15), else 0.0.
+    displacements in [-0.95, 0.95]: an action in [-1, 1] times 0.95. Episodes truncate after 50
+    steps and never terminate; the reward is 1.0 on success (L2 distance to the goal < 0.15),
+    else 0.0.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}  # noqa: RUF012 (gymnasium API)
+    action_range = (-MAX_ACTION, MAX_ACTION)
 
     def __init__(self, pixel: bool = False, render_mode: str | None = None) -> None:
         if render_mode not in (None, "rgb_array"):
@@ -294,7 +402,7 @@ class PointMazeEnv(GoalEnv):
         else:
             view = spaces.Box(LOW, HIGH, (2,), np.float32)
         self.observation_space = spaces.Dict({self.obs_key: view, "goal": view})
-        self.action_space = spaces.Box(-MAX_ACTION, MAX_ACTION, (2,), np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
         self._pos = np.zeros(2)
         self._goal = EVAL_GOALS[0].copy()
         self._goal_obs = self.goal_observation(self._goal)
@@ -334,18 +442,19 @@ class PointMazeEnv(GoalEnv):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-        """Start in a uniform position inside cell (0, 0). ``options={"goal": (x, y)}`` sets the
-        goal (clipped to the domain); otherwise a random evaluation goal is drawn."""
+        """Start in a uniform position inside cell (0, 0), at least 0.05 from its walls
+        (`PointMazeCore.sample_start`). ``options={"goal": (x, y)}`` sets the goal (clipped to the
+        domain); otherwise a random evaluation goal is drawn."""
         super().reset(seed=seed)
         # The start is drawn first so that it does not depend on whether a goal is given.
-        half = 0.5 - WALL_MARGIN
-        self._pos = np.asarray(START_CELL, np.float64) + self.np_random.uniform(-half, half, 2)
+        self._pos = self.core.sample_start(self.np_random)
         self._steps = 0
         return self.set_goal(self.reset_goal(options))
 
     def _advance(self, action: np.ndarray) -> None:
-        """Move by ``action`` (clipped to [-0.95, 0.95]), stopping at walls."""
-        self._pos = self.core.step(self._pos[None], action[None])[0]
+        """Move by the displacement ``action`` (in [-0.95, 0.95]), stopping at walls; the
+        repulsions come from the env's seeded generator."""
+        self._pos = self.core.step(self._pos[None], action[None], self.np_random)[0]
 
     def render(self) -> np.ndarray | None:
         """A 256x256 image of the maze, the agent and the goal (``render_mode="rgb_array"``)."""

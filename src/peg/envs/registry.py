@@ -39,7 +39,7 @@ class EnvInfo:
     has the frames of its stored goals)."""
 
 
-_POINTMAZE_ACTIONS = "Box(-0.95, 0.95, (2,), float32)"
+_POINTMAZE_ACTIONS = "Box(-1.0, 1.0, (2,), float32)"
 _STACK3_ACTIONS = "Box(-1.0, 1.0, (4,), float32)"
 
 ENV_SPECS: dict[str, EnvInfo] = {

@@ -123,7 +123,7 @@ class WalkerEnv(GoalEnv):
         return self.set_goal(self.reset_goal(options))
 
     def _advance(self, action: np.ndarray) -> None:
-        self.physics.set_control(np.clip(action, -1.0, 1.0))
+        self.physics.set_control(action)
         self.physics.step(self._substeps)
 
     def render(self) -> np.ndarray | None:
