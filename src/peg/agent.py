@@ -83,12 +83,7 @@ class Agent(nn.Module):
         with self.autocast():
             metrics = dict(wm_metrics)
             metrics.update(self.achiever.train_step(self.wm, start, goals, sequence))
-            feat = post.feat()
-            metrics.update(
-                self.explorer.disagreement.update(
-                    feat[:, :-1], batch["action"][:, 1:], post.stoch[:, 1:]
-                )
-            )
+            metrics.update(self.explorer.disagreement.update(post, batch["action"]))
             metrics.update(self.explorer.train_step(self.wm, start))
         metrics["wm/loss"] = wm_loss.detach()
         metrics["wm/skipped"] = (~wm_ok).float()

@@ -41,7 +41,8 @@ class ModelConfig:
     grad_clip: float = 100.0
     """World-model gradient-norm clip."""
     weight_decay: float = 1e-6
-    """World-model weight decay."""
+    """World-model weight decay, decoupled and independent of the learning rate: each step
+    multiplies every parameter by (1 - weight_decay), as the original (1e-6)."""
     cnn_depth: int = 32
     """Image envs: channels d of the conv encoder (d, 2d, 4d, 8d) and decoder; embedding 32d."""
 
@@ -83,6 +84,10 @@ class BehaviorConfig:
     """Heads of the Plan2Explore disagreement ensemble."""
     ensemble_lr: float = 3e-4
     """Learning rate of the disagreement ensemble."""
+    weight_decay: float = 1e-6
+    """Weight decay of both actors and critics, D and the ensemble, decoupled and independent
+    of the learning rate: each step multiplies every parameter by (1 - weight_decay), as the
+    original (1e-6)."""
     recompute_rollouts: bool = False
     """Keep only each imagined step's state for the backward pass and run the step again there
     (activation checkpointing): the same gradients with less memory, for one more rollout
@@ -607,6 +612,12 @@ def validate(cfg: Config) -> None:
     }.items():
         if not 0.0 < value <= 1.0:
             raise ConfigError(f"{name} must be in (0, 1], got {value}")
+    for name, value in {
+        "model.weight_decay": cfg.model.weight_decay,
+        "behavior.weight_decay": cfg.behavior.weight_decay,
+    }.items():
+        if not 0.0 <= value < 1.0:
+            raise ConfigError(f"{name} must be in [0, 1), got {value}")
     if cfg.novelty.neighbors > cfg.novelty.buffer_size:
         raise ConfigError(
             f"novelty.neighbors ({cfg.novelty.neighbors}) must not exceed "

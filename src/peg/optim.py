@@ -18,11 +18,12 @@ from torch import nn
 def adam(
     params: Iterable[nn.Parameter], lr: float, eps: float, weight_decay: float = 0.0
 ) -> torch.optim.Optimizer:
-    """Adam (AdamW when `weight_decay` > 0), fused: one kernel per step on CPU and GPU alike,
-    and able to skip a step on the device."""
-    if weight_decay > 0:
-        return torch.optim.AdamW(params, lr, eps=eps, weight_decay=weight_decay, fused=True)
-    return torch.optim.Adam(params, lr, eps=eps, fused=True)
+    """Adam with the original's decoupled weight decay: each step first multiplies every
+    parameter by (1 - weight_decay), whatever the learning rate, then takes the Adam step.
+    That is AdamW (whose factor is 1 - lr * its weight decay) with weight decay
+    `weight_decay / lr`; fused: one kernel per step on CPU and GPU alike, able to skip a step
+    on the device."""
+    return torch.optim.AdamW(params, lr, eps=eps, weight_decay=weight_decay / lr, fused=True)
 
 
 def optimizer_step(
@@ -44,15 +45,16 @@ def optimizer_step(
 
 
 def load_optimizer_state(opt: torch.optim.Optimizer, saved: dict[str, Any]) -> None:
-    """`opt.load_state_dict(saved)`, keeping `opt`'s implementation flags.
+    """`opt.load_state_dict(saved)`: the saved moments and step counts, with `opt`'s settings.
 
-    A state dict carries its optimiser's `fused` and `foreach` flags, and loading it would put
-    them back: a checkpoint written before the optimisers were fused would turn the fused kernel
-    (and with it the skip on the device) off again.
+    A state dict carries its optimiser's settings (learning rate, weight decay, the `fused`
+    flag, ...), and loading it would put them back: a checkpoint written before the optimisers
+    were fused would turn the fused kernel (and with it the skip on the device) off again, and
+    one written before the decoupled weight decay (Adam, or AdamW scaled by the learning rate)
+    would bring that decay back. The settings are the config's, which a resume checks.
     """
-    flags = ("fused", "foreach")
     groups = [
-        {**group, **{k: now[k] for k in flags if k in now}}
+        {**now, "params": group["params"]}
         for group, now in zip(saved["param_groups"], opt.param_groups, strict=True)
     ]
     opt.load_state_dict({**saved, "param_groups": groups})

@@ -131,7 +131,8 @@ def test_disagreement_reward_in_chunks_matches_the_plain_formula(monkeypatch, un
 
     def plain() -> torch.Tensor:
         preds = disagreement.heads(torch.cat([feat, action], -1).reshape(21, 8))
-        return (preds.var(0) + 1e-8).sqrt().mean(-1).reshape(3, 7)
+        # The population std over the heads, as the original's tf.math.reduce_std.
+        return (preds.var(0, correction=0) + 1e-8).sqrt().mean(-1).reshape(3, 7)
 
     weights = torch.arange(7.0, dtype=torch.float64)
     expected = plain()
@@ -147,16 +148,16 @@ def test_disagreement_reward_in_chunks_matches_the_plain_formula(monkeypatch, un
         torch.testing.assert_close(got, want)
     with torch.no_grad():
         torch.testing.assert_close(disagreement.reward(feat, action), expected)
-    # Under bf16 autocast (the fast path where the CPU or GPU has bf16): the same reward and
-    # gradient to bf16 precision.
+    # Under bf16 autocast (where the CPU or GPU has bf16) the heads run in float32: the same
+    # reward and gradient to float32 precision.
     disagreement.float()
     feat32, action32 = (t.detach().float().requires_grad_() for t in (feat, action))
     with frozen(disagreement), torch.autocast("cpu", dtype=torch.bfloat16):
         reward = disagreement.reward(feat32, action32)
     grad = torch.autograd.grad((reward * weights.float()).sum(), feat32)[0]
     assert reward.dtype == torch.float32 and grad.dtype == torch.float32
-    torch.testing.assert_close(reward, expected.float(), rtol=0.02, atol=0.005)
-    torch.testing.assert_close(grad, expected_grads[0].float(), rtol=0.05, atol=0.005)
+    torch.testing.assert_close(reward, expected.float())
+    torch.testing.assert_close(grad, expected_grads[0].float())
 
 
 def test_update_metrics_reach_the_host_as_the_same_floats():

@@ -35,7 +35,7 @@ class TemporalDistance(nn.Module):
         super().__init__()
         self.cfg = cfg
         self.net = mlp(2 * embed_dim, 1, cfg.units, cfg.layers)
-        self.opt = adam(self.net.parameters(), cfg.td_lr, eps=1e-5)
+        self.opt = adam(self.net.parameters(), cfg.td_lr, 1e-5, cfg.weight_decay)
 
     def forward(self, x: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
         return self.net(torch.cat([x, goal], -1)).float().squeeze(-1)

@@ -65,8 +65,8 @@ class ActorCritic(nn.Module):
         self.actor = mlp(inp, 2 * action_dim, cfg.units, cfg.layers)
         self.critic = mlp(inp, 1, cfg.units, cfg.layers)
         self.slow_critic = copy.deepcopy(self.critic).requires_grad_(False)
-        self.actor_opt = adam(self.actor.parameters(), cfg.actor_lr, eps=1e-5)
-        self.critic_opt = adam(self.critic.parameters(), cfg.critic_lr, eps=1e-5)
+        self.actor_opt = adam(self.actor.parameters(), cfg.actor_lr, 1e-5, cfg.weight_decay)
+        self.critic_opt = adam(self.critic.parameters(), cfg.critic_lr, 1e-5, cfg.weight_decay)
         self.register_buffer("updates", torch.zeros((), dtype=torch.long))  # kept in checkpoints
         # Its host copy decides when the slow critic is refreshed, without waiting on the device.
         self.host_updates = 0

@@ -14,19 +14,22 @@ from peg.optim import adam, optimizer_step
 
 
 class Disagreement(nn.Module):
-    """K heads predicting the next stochastic state from (features, action)."""
+    """K heads predicting the next stochastic state stoch[t+1] from (feat[t], action[t]),
+    where action[t] is the action that led *into* step t (the replay's convention, zeros at an
+    episode start), as the original's Plan2Explore (`disag_action_cond`, `disag_offset` 1)."""
 
     def __init__(self, feat_size: int, action_dim: int, stoch: int, cfg: BehaviorConfig) -> None:
         super().__init__()
         self.cfg = cfg
         self.heads = EnsembleMLP(cfg.ensemble, feat_size + action_dim, stoch, cfg.units, cfg.layers)
-        self.opt = adam(self.heads.parameters(), cfg.ensemble_lr, eps=1e-5)
+        self.opt = adam(self.heads.parameters(), cfg.ensemble_lr, 1e-5, cfg.weight_decay)
 
     def reward(self, *inputs: torch.Tensor) -> torch.Tensor:
-        """Intrinsic reward of transitions given as the parts of (features, action), e.g.
-        (feat, action) or (stoch, deter, action), concatenated along the last dimension: the
-        mean over dimensions of the heads' standard deviation. Gradients are for the inputs:
-        the heads learn in `update`, and the explorer calls this with them frozen."""
+        """Intrinsic reward at states given as the parts of (features, the action that led
+        there), e.g. (feat, action) or (stoch, deter, action), concatenated along the last
+        dimension: the mean over dimensions of the heads' standard deviation, in float32 under
+        autocast. Gradients are for the inputs: the heads learn in `update`, and the explorer
+        calls this with them frozen."""
         shape = inputs[0].shape[:-1]
         parts = [part.reshape(shape.numel(), -1) for part in inputs]
         return _HeadStd.apply(self.heads, self.CHUNK_ELEMENTS, *parts).reshape(shape)
@@ -35,24 +38,28 @@ class Disagreement(nn.Module):
     # predictions: 4M (16 MiB in float32).
     CHUNK_ELEMENTS = 2**22
 
-    def update(
-        self, feat: torch.Tensor, action: torch.Tensor, next_stoch: torch.Tensor
-    ) -> dict[str, torch.Tensor]:
-        x = torch.cat([feat, action], -1).reshape(-1, feat.shape[-1] + action.shape[-1]).detach()
-        target = next_stoch.reshape(-1, next_stoch.shape[-1]).detach()
-        preds = self.heads(x).float()
+    def update(self, post: State, action: torch.Tensor) -> dict[str, torch.Tensor]:
+        """One step on replay sequences: posterior states `post` (B, T) and the replay's
+        actions (B, T, A), action[:, t] the one that led into step t. The heads learn
+        stoch[:, t+1] from (feat[:, t], action[:, t]); the loss is the sum over heads of the
+        mean unit-variance Gaussian negative log-likelihood (up to a constant), in float32."""
+        feat = post.feat()[:, :-1]
+        x = torch.cat([feat, action[:, :-1].to(feat.dtype)], -1).flatten(0, 1).detach()
+        target = post.stoch[:, 1:].flatten(0, 1).detach().float()
+        preds = self.heads(x)
         loss = 0.5 * (preds - target.unsqueeze(0)).pow(2).sum(-1).mean(-1).sum()
         applied = optimizer_step(loss, self.opt, self.heads.parameters(), self.cfg.grad_clip)
         return {"ensemble/loss": loss.detach(), "ensemble/skipped": (~applied).float()}
 
 
 def _head_std(preds: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """mean_d std_k(preds[k, :, d]) (unbiased) for preds (K, rows, D), and its gradient."""
+    """mean_d std_k(preds[k, :, d]) for preds (K, rows, D), and its gradient. The std over the
+    heads is the population one (divided by K), the original's `tf.math.reduce_std`."""
     heads, out_dim = preds.shape[0], preds.shape[-1]
     preds = preds.to(torch.promote_types(preds.dtype, torch.float32))
     dev = preds - preds.mean(0)
-    std = (dev.pow(2).sum(0) / (heads - 1) + 1e-8).sqrt()  # eps: finite at var 0
-    return std.mean(-1), dev / (std * ((heads - 1) * out_dim))
+    std = (dev.pow(2).mean(0) + 1e-8).sqrt()  # eps: finite at var 0
+    return std.mean(-1), dev / (std * (heads * out_dim))
 
 
 class _HeadStd(torch.autograd.Function):
@@ -95,10 +102,14 @@ class Explorer(nn.Module):
         self.disagreement = Disagreement(wm.feat_size, action_dim, wm.cfg.stoch, cfg)
 
     def reward(self, states: State, actions: torch.Tensor) -> torch.Tensor:
-        """Rewards (H, N) for transitions t -> t+1 of an imagined rollout."""
-        # The parts, not feat()[:-1]: the backward pass then slices each part's gradient
+        """Rewards (H, N) for transitions t -> t+1 of an imagined rollout (states (H+1, N),
+        actions (H, N, A), actions[t] taken at state t): the disagreement at the state reached,
+        t+1, and the action that led there, the original's reward of step t+1 (its step-0
+        reward, at the start and a zero action, enters only the start's critic target there,
+        which in this alignment is never formed: returns[t] starts with the reward of t+1)."""
+        # The parts, not feat()[1:]: the backward pass then slices each part's gradient
         # instead of making a (H+1, N, feat) one.
-        return self.disagreement.reward(states.stoch[:-1], states.deter[:-1], actions)
+        return self.disagreement.reward(states.stoch[1:], states.deter[1:], actions)
 
     def objective(self, wm: WorldModel, start: State) -> Imagined:
         """The imagined rollout from `start`, its rewards and the actor's loss (one graph under

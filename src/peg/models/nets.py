@@ -30,17 +30,56 @@ def requires_grad_flags(params: Sequence[nn.Parameter], flags: Sequence[bool]) -
             p.requires_grad_(flag)
 
 
+def glorot_(module: nn.Module) -> nn.Module:
+    """Keras's default initialisation, the original's: glorot-uniform weights (variance
+    2 / (fan_in + fan_out)) and zero biases for every linear, conv and transposed conv in
+    `module`; LayerNorms keep ones and zeros. Returns the module."""
+    for layer in module.modules():
+        if isinstance(layer, nn.Linear | nn.Conv2d | nn.ConvTranspose2d):
+            nn.init.xavier_uniform_(layer.weight)
+            if layer.bias is not None:
+                nn.init.zeros_(layer.bias)
+    return module
+
+
+def autocast_off(device: torch.device) -> contextlib.AbstractContextManager[None]:
+    """No autocast inside: layers run in their weights' dtype (float32)."""
+    return torch.autocast(device.type, enabled=False)
+
+
+class _Float32:
+    """Runs the layer in float32 under autocast (its input cast to the weights' dtype).
+
+    For the output layers whose outputs a loss or a distribution reads: the original's float16
+    heads round them to 11 significant bits, bf16 to 8 (docs/results/speed.md has the cost)."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        with autocast_off(x.device):
+            return super().forward(x.to(self.weight.dtype))
+
+
+class Float32Linear(_Float32, nn.Linear):
+    """`nn.Linear` in float32 under autocast (same parameters and checkpoint keys)."""
+
+
+class Float32ConvTranspose2d(_Float32, nn.ConvTranspose2d):
+    """`nn.ConvTranspose2d` in float32 under autocast (same parameters and checkpoint keys)."""
+
+
 def mlp(inp: int, out: int, units: int, layers: int, out_act: bool = False) -> nn.Sequential:
-    """`layers` hidden ELU layers of `units`, then a linear output (ELU too when `out_act`)."""
+    """`layers` hidden ELU layers of `units`, then a linear output (ELU too when `out_act`),
+    Keras-initialised. Without `out_act` the network is a head: its output layer runs in
+    float32 under autocast."""
     mods: list[nn.Module] = []
     size = inp
     for _ in range(layers):
         mods += [nn.Linear(size, units), nn.ELU(inplace=True)]
         size = units
-    mods.append(nn.Linear(size, out))
     if out_act:
-        mods.append(nn.ELU(inplace=True))
-    return nn.Sequential(*mods)
+        mods += [nn.Linear(size, out), nn.ELU(inplace=True)]
+    else:
+        mods.append(Float32Linear(size, out))
+    return glorot_(nn.Sequential(*mods))
 
 
 class LayerNormGRUCell(nn.Module):
@@ -48,7 +87,7 @@ class LayerNormGRUCell(nn.Module):
 
     def __init__(self, inp: int, size: int) -> None:
         super().__init__()
-        self.linear = nn.Linear(inp + size, 3 * size, bias=False)
+        self.linear = glorot_(nn.Linear(inp + size, 3 * size, bias=False))
         self.norm = nn.LayerNorm(3 * size)
 
     def forward(self, x: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
@@ -65,7 +104,9 @@ RowScore = Callable[[torch.Tensor], tuple[torch.Tensor, torch.Tensor]]
 
 
 class EnsembleMLP(nn.Module):
-    """K independent MLPs evaluated with one batched matrix product per layer."""
+    """K independent MLPs evaluated with one batched matrix product per layer, Keras-initialised
+    per head. They run in float32 under autocast: the spread of near-identical heads is far
+    below bf16's rounding of their activations (docs/results/speed.md)."""
 
     def __init__(self, heads: int, inp: int, out: int, units: int, layers: int) -> None:
         super().__init__()
@@ -76,23 +117,15 @@ class EnsembleMLP(nn.Module):
         self.biases = nn.ParameterList()
         for a, b in itertools.pairwise(sizes):
             w = torch.empty(heads, a, b)
-            for k in range(heads):  # same init as nn.Linear, per head
-                nn.init.kaiming_uniform_(w[k].T, a=math.sqrt(5))
+            for k in range(heads):  # glorot_ per head: fan_in a, fan_out b
+                nn.init.xavier_uniform_(w[k])
             self.weights.append(nn.Parameter(w))
-            self.biases.append(
-                nn.Parameter(torch.empty(heads, 1, b).uniform_(-1, 1) / math.sqrt(a))
-            )
+            self.biases.append(nn.Parameter(torch.zeros(heads, 1, b)))
         self.heads = heads
 
-    def hidden(self, x: torch.Tensor) -> list[torch.Tensor]:
-        """Each hidden layer's output after its ELU, (K, N, units), for x (N, inp) shared by all
-        heads, or (K, N, inp)."""
-        return self._hidden(
-            x, self._shared_first_weight() if self._shares_first_product(x) else None
-        )
-
     def _hidden(self, x: torch.Tensor, shared_first: torch.Tensor | None) -> list[torch.Tensor]:
-        """`hidden`, with the first layer as one product by `shared_first` (from
+        """Each hidden layer's output after its ELU, (K, N, units), for x (N, inp) shared by all
+        heads, or (K, N, inp); the first layer as one product by `shared_first` (from
         `_shared_first_weight`) when given, else as per-head products."""
         w, b = self.weights[0], self.biases[0]
         k, _, units = w.shape
@@ -122,7 +155,10 @@ class EnsembleMLP(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """x: (N, inp) shared by all heads, or (K, N, inp). Returns (K, N, out)."""
-        return torch.baddbmm(self.biases[-1], self.hidden(x)[-1], self.weights[-1])
+        with autocast_off(x.device):
+            x = x.to(self.weights[0].dtype)
+            shared = self._shared_first_weight() if self._shares_first_product(x) else None
+            return torch.baddbmm(self.biases[-1], self._hidden(x, shared)[-1], self.weights[-1])
 
     def rows_with_input_grad(
         self,
@@ -151,26 +187,27 @@ class EnsembleMLP(nn.Module):
             n, device=first.device, dtype=torch.promote_types(x_dtype, torch.float32)
         )
         grad = first.new_empty(n, inp, dtype=x_dtype) if input_grad else None
-        for i in range(0, n, rows):
-            hidden = self._hidden(
-                torch.cat([part[i : i + rows] for part in parts], -1), shared_first
-            )
-            out = torch.baddbmm(self.biases[-1], hidden[-1], self.weights[-1])
-            value, d_out = score(out)
-            scores[i : i + rows] = value
-            if grad is None:
-                continue
-            g = torch.bmm(d_out.to(out.dtype), self.weights[-1].transpose(1, 2))
-            for layer in range(len(hidden) - 1, -1, -1):
-                # ELU's backward from its output (alpha 1: dy/dx = y + 1 where y < 0).
-                g = torch.ops.aten.elu_backward(g, 1.0, 1.0, 1.0, True, hidden[layer])
-                if layer:
-                    g = torch.bmm(g, self.weights[layer].transpose(1, 2))
-            if shared_first is not None:
-                k, count, units = g.shape
-                grad[i : i + rows] = g.transpose(0, 1).reshape(count, k * units) @ shared_first.T
-            else:
-                grad[i : i + rows] = torch.bmm(g, self.weights[0].transpose(1, 2)).sum(0)
+        with autocast_off(first.device):
+            for i in range(0, n, rows):
+                x = torch.cat([part[i : i + rows] for part in parts], -1)
+                hidden = self._hidden(x.to(self.weights[0].dtype), shared_first)
+                out = torch.baddbmm(self.biases[-1], hidden[-1], self.weights[-1])
+                value, d_out = score(out)
+                scores[i : i + rows] = value
+                if grad is None:
+                    continue
+                g = torch.bmm(d_out.to(out.dtype), self.weights[-1].transpose(1, 2))
+                for layer in range(len(hidden) - 1, -1, -1):
+                    # ELU's backward from its output (alpha 1: dy/dx = y + 1 where y < 0).
+                    g = torch.ops.aten.elu_backward(g, 1.0, 1.0, 1.0, True, hidden[layer])
+                    if layer:
+                        g = torch.bmm(g, self.weights[layer].transpose(1, 2))
+                if shared_first is not None:
+                    k, count, units = g.shape
+                    flat = g.transpose(0, 1).reshape(count, k * units)
+                    grad[i : i + rows] = flat @ shared_first.T
+                else:
+                    grad[i : i + rows] = torch.bmm(g, self.weights[0].transpose(1, 2)).sum(0)
         return scores, grad
 
 
@@ -239,7 +276,7 @@ class ConvEncoder(nn.Module):
             height, width = (height - 4) // 2 + 1, (width - 4) // 2 + 1
         if height < 1 or width < 1:
             raise ValueError(f"image shape {shape} is too small for the conv encoder")
-        self.net = nn.Sequential(*mods)
+        self.net = glorot_(nn.Sequential(*mods))
         self.shape = tuple(shape)
         self.out_dim = size_in * height * width
 
@@ -252,7 +289,8 @@ class ConvEncoder(nn.Module):
 class ConvDecoder(nn.Module):
     """LEXA's image decoder: dense to a 1x1x32d map, then transposed convs with kernels 5, 5, 6,
     6 and stride 2 (channels 4d, 2d, d, C; ELU between). Output: the mean (..., 64, 64, C),
-    channels-last, of a unit-variance Normal over normalised images."""
+    channels-last, of a unit-variance Normal over normalised images; the last transposed conv
+    runs in float32 under autocast."""
 
     KERNELS = (5, 5, 6, 6)
 
@@ -266,13 +304,15 @@ class ConvDecoder(nn.Module):
         mods: list[nn.Module] = []
         side = 1
         for i, k in enumerate(self.KERNELS):
-            mods.append(nn.ConvTranspose2d(sizes[i], sizes[i + 1], k, stride=2))
             if i < len(self.KERNELS) - 1:
-                mods.append(nn.ELU(inplace=True))
+                mods += [nn.ConvTranspose2d(sizes[i], sizes[i + 1], k, 2), nn.ELU(inplace=True)]
+            else:
+                mods.append(Float32ConvTranspose2d(sizes[i], sizes[i + 1], k, 2))
             side = (side - 1) * 2 + k
         if (side, side) != (height, width):
             raise ValueError(f"the conv decoder produces {side}x{side} images, not {shape}")
         self.net = nn.Sequential(*mods)
+        glorot_(self)
 
     def forward(self, feat: torch.Tensor) -> torch.Tensor:
         lead = feat.shape[:-1]

@@ -9,7 +9,13 @@ import torch
 from torch import nn
 from torch.utils.checkpoint import checkpoint
 
-from peg.models.nets import LayerNormGRUCell, requires_grad_flags, sigmoid_std
+from peg.models.nets import (
+    Float32Linear,
+    LayerNormGRUCell,
+    glorot_,
+    requires_grad_flags,
+    sigmoid_std,
+)
 
 
 @dataclass
@@ -52,12 +58,16 @@ class RSSM(nn.Module):
         self.deter_size, self.stoch_size = deter, stoch
         self.img_in = nn.Sequential(nn.Linear(stoch + action_dim, hidden), nn.ELU(inplace=True))
         self.cell = LayerNormGRUCell(hidden, deter)
+        # The prior's and posterior's statistics (the KL loss, the states) in float32.
         self.prior_net = nn.Sequential(
-            nn.Linear(deter, hidden), nn.ELU(inplace=True), nn.Linear(hidden, 2 * stoch)
+            nn.Linear(deter, hidden), nn.ELU(inplace=True), Float32Linear(hidden, 2 * stoch)
         )
         self.post_net = nn.Sequential(
-            nn.Linear(deter + embed_dim, hidden), nn.ELU(inplace=True), nn.Linear(hidden, 2 * stoch)
+            nn.Linear(deter + embed_dim, hidden),
+            nn.ELU(inplace=True),
+            Float32Linear(hidden, 2 * stoch),
         )
+        glorot_(self)
 
     @property
     def feat_size(self) -> int:
