@@ -36,9 +36,10 @@ def _far(embed, goal):
 def test_switch_at_goal_steps_when_goal_seems_far(agent):
     eps = _run(agent, _far)
     for ep in eps:
-        # action t (row t + 1) was chosen by the achiever for t < T_G, then by the explorer.
-        assert ep["achiever"][1 : 1 + 25].all()
-        assert not ep["achiever"][1 + 25 :].any()
+        # action t (row t + 1) was chosen by the achiever for t <= T_G (T_G + 1 actions, as
+        # the original), then by the explorer.
+        assert ep["achiever"][1 : 1 + 26].all()
+        assert not ep["achiever"][1 + 26 :].any()
         assert len(ep["action"]) == 51
 
 

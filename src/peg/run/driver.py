@@ -117,7 +117,9 @@ def rollout(
         if agent is not None and hand_over is not None and (achiever & may_hand_over).any():
             embed = agent.encode_goal(now)
             dist = agent.goal_distance(embed, goal_embed).cpu().numpy()
-            done = (t >= hand_over.goal_steps) | (dist < hand_over.threshold)
+            # More than T_G steps, as the original's `goal_time > goal_time_limit`: the
+            # achiever acts T_G + 1 steps at most.
+            done = (t > hand_over.goal_steps) | (dist < hand_over.threshold)
             achiever = achiever & ~(may_hand_over & done)
         if on_step is not None and on_step(taken) and agent is not None:
             goal_embed, embed = agent.encode_goal(goal_obs), None
