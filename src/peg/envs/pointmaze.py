@@ -16,10 +16,11 @@ redrawn until it is at least 0.05 from the cell's walls on the sides it lies tow
 Deliberate differences from the original, none of them visible in practice:
 
 - Which row or column a crossing is checked in is decided exactly. The original looks the cell up
-  at 0.999 of the way to the crossing, so a segment passing within about 0.001 of a wall's end
-  can cross that wall; and a move exactly through a cell corner is checked on both sides of the
-  corner here, where the original checks only the start cell's walls (passing between two walls
-  that meet at the corner).
+  at 0.999 of the way to the crossing, so a segment passing within about 0.001 of a cell corner
+  can cross a wall there or stop at one it passes beside (3 of 75,000 random and wall-hugging
+  steps, docs/results/envs.md). A move exactly through a cell corner is checked on both sides of
+  it here; the original checks only the start cell's walls there, passing between two walls that
+  meet at the corner.
 - No position ends closer than ``WALL_MARGIN`` = 1e-5 to a blocked wall of its cell (a repulsion
   below 1e-5, or a free move ending that close, is pushed back to it), so the float32 state
   reported to agents is never on or beyond a wall line. Since a stop leaves motion only along
@@ -198,10 +199,23 @@ class PointMazeCore:
 
     def __init__(self, layout: MazeLayout | None = None) -> None:
         self.layout = layout if layout is not None else load_layout()
-        # walls[axis][i, k]: the boundary at coordinate i - 0.5 along `axis`, in cell k of the
-        # other axis, is blocked.
-        self._walls = (self.layout.vwall, self.layout.hwall.T)
+        # One flat table of both axes' boundaries: entry axis * S + i * W + k + 1 tells whether
+        # the boundary at coordinate i - 0.5 along `axis` is blocked in cell k of the other axis,
+        # k = -1..size (cells outside the maze: open; only reached beyond an outer wall).
+        size = self.layout.size
+        table = np.zeros((2, size + 1, size + 2), dtype=bool)
+        table[0, :, 1:-1] = self.layout.vwall
+        table[1, :, 1:-1] = self.layout.hwall.T
+        self._blocked_table = table.ravel()
+        self._row = size + 2
+        self._axis_offset = np.array([0.0, (size + 1) * (size + 2)]) + 1
         self._backgrounds: dict[int, np.ndarray] = {}
+
+    def _blocked(self, boundary: np.ndarray, other: np.ndarray) -> np.ndarray:
+        """(N, 2): whether boundary index ``boundary[:, axis]`` (float) along each axis is
+        blocked in cell ``other[:, axis]`` (float) of the other axis."""
+        index = self._axis_offset + boundary * self._row + other
+        return self._blocked_table[index.astype(np.intp)]
 
     def crossings(self, pos: np.ndarray, delta: np.ndarray) -> Crossings:
         """The cell boundaries that the straight moves from ``pos`` (N, 2) by ``delta`` (N, 2)
@@ -212,23 +226,16 @@ class PointMazeCore:
         cell = np.floor(pos + 0.5)
         step = np.floor(pos + delta + 0.5) - cell
         line = cell + 0.5 * step
-        frac = np.divide(line - pos, delta, out=np.full_like(pos, np.inf), where=step != 0)
+        crosses = step != 0
+        frac = np.divide(line - pos, delta, out=np.full_like(pos, np.inf), where=crosses)
         # The cell along the other axis just before each crossing: moved on if the other
         # axis' boundary was crossed earlier. A move exactly through a cell corner is checked
         # on both sides of it (a wall ending at the corner blocks it).
-        boundary = (cell + (step > 0)).astype(np.int64)
-        before = self._wall_at(boundary, cell[:, ::-1] + step[:, ::-1] * (frac[:, ::-1] < frac))
-        beyond = self._wall_at(boundary, cell[:, ::-1] + step[:, ::-1])
-        blocked = (before | (beyond & (frac[:, ::-1] == frac))) & (step != 0)
-        return Crossings(cell, step, line, frac, blocked)
-
-    def _wall_at(self, boundary: np.ndarray, other: np.ndarray) -> np.ndarray:
-        """(N, 2): whether boundary ``boundary[:, axis]`` along each axis is blocked in cell
-        ``other[:, axis]`` of the other axis (clipped to the maze)."""
-        other = np.clip(other, 0, self.layout.size - 1).astype(np.int64)
-        return np.stack(
-            [self._walls[axis][boundary[:, axis], other[:, axis]] for axis in (0, 1)], axis=1
-        )
+        boundary = cell + (step > 0)
+        other_frac, other_cell, other_step = frac[:, ::-1], cell[:, ::-1], step[:, ::-1]
+        before = self._blocked(boundary, other_cell + other_step * (other_frac < frac))
+        beyond = self._blocked(boundary, other_cell + other_step) & (other_frac == frac)
+        return Crossings(cell, step, line, frac, (before | beyond) & crosses)
 
     def step(self, pos: np.ndarray, delta: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """Move points ``pos`` (N, 2) by displacements ``delta`` (N, 2, components in
@@ -247,6 +254,8 @@ class PointMazeCore:
             raise ValueError(f"displacements must be finite and within +-{MAX_ACTION}")
         if not ((pos >= LOW) & (pos < HIGH)).all():
             raise ValueError(f"positions must lie in [{LOW}, {HIGH})")
+        new = pos + delta  # the free moves; the points that stop are moved on below
+        moving = np.arange(len(pos))
         # A stop leaves motion only along the wall it stopped at, so a move stops at most twice
         # (the original's limit of 3 stops never binds).
         for _ in range(2):
@@ -255,36 +264,32 @@ class PointMazeCore:
             # Ties (a move exactly into a corner) in the original's order: the y wall when
             # moving down, else the x wall.
             tie = frac[:, 0] == frac[:, 1]
-            axis = np.where(tie, delta[:, 1] < 0, frac[:, 1] < frac[:, 0]).astype(np.int64)
-            rows = np.arange(len(pos))
-            first = frac[rows, axis]
+            axis = np.where(tie, delta[:, 1] < 0, frac[:, 1] < frac[:, 0]).astype(np.intp)
+            first = frac[np.arange(len(pos)), axis]
             hit = np.flatnonzero(first < np.inf)
-            new = pos + delta
             if not len(hit):
-                return self._off_walls(new)
-            a, r = axis[hit], first[hit, None]
+                break
+            rows, a, r = np.arange(len(hit)), axis[hit], first[hit, None]
             stop = pos[hit] + r * delta[hit]
             repulsion = REPULSION * rng.random(len(hit))
-            stop[np.arange(len(hit)), a] = c.line[hit, a] - np.sign(delta[hit, a]) * repulsion
+            stop[rows, a] = c.line[hit, a] - np.sign(delta[hit, a]) * repulsion
             # Keep the stop in the cell the move is in at the crossing (float rounding of
             # p + r * d may not; a zero repulsion would leave it on the wall line).
             cell = c.cell[hit] + c.step[hit] * (c.frac[hit] < r)
-            new[hit] = np.clip(stop, cell - 0.5, cell + 0.5 - CELL_INSIDE)
-            rest = np.zeros_like(delta)
-            rest[hit] = (1 - r) * delta[hit]
-            rest[hit, a] = 0.0
-            pos, delta = new, rest
-        return self._off_walls(pos)
+            pos = np.clip(stop, cell - 0.5, cell + 0.5 - CELL_INSIDE)
+            delta = (1 - r) * delta[hit]
+            delta[rows, a] = 0.0
+            moving = moving[hit]
+            new[moving] = pos + delta
+        return self._off_walls(new)
 
     def _off_walls(self, pos: np.ndarray) -> np.ndarray:
         """``pos`` kept at least `WALL_MARGIN` from the blocked walls of its cell."""
-        cell = np.floor(pos + 0.5).astype(np.int64)
-        for axis in (0, 1):
-            c, other = cell[:, axis], cell[:, 1 - axis]
-            lo = np.where(self._walls[axis][c, other], c - 0.5 + WALL_MARGIN, -np.inf)
-            hi = np.where(self._walls[axis][c + 1, other], c + 0.5 - WALL_MARGIN, np.inf)
-            pos[:, axis] = np.clip(pos[:, axis], lo, hi)
-        return pos
+        cell = np.floor(pos + 0.5)
+        other = cell[:, ::-1]
+        lo = np.where(self._blocked(cell, other), cell - 0.5 + WALL_MARGIN, -np.inf)
+        hi = np.where(self._blocked(cell + 1, other), cell + 0.5 - WALL_MARGIN, np.inf)
+        return np.clip(pos, lo, hi)
 
     def sample_start(self, rng: np.random.Generator) -> np.ndarray:
         """A start position (2,) as the original's ``Maze.sample_start``: uniform in the start
