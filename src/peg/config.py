@@ -99,7 +99,8 @@ class GoExploreConfig:
     """When the achiever hands over to the explorer inside a Go-Explore episode."""
 
     goal_steps: int = 25
-    """T_G: the most steps the achiever acts before the explorer takes over."""
+    """T_G: the explorer takes over once the achiever has acted more than T_G steps (T_G + 1
+    steps at most, as the original's driver tests `goal_time > T_G` after each step)."""
     subgoal_threshold: float = 5.0
     """Hand over early once D says the goal is within this many steps."""
 
@@ -291,6 +292,7 @@ ENV_PRESETS: dict[str, dict[str, Any]] = {
         "planner.init_std": 4.0,
         "planner.search_low": (0.0, 0.0),
         "planner.search_high": (10.0, 10.0),
+        "prefill": 2_500,  # the original's 50 random episodes (configs.yaml peg_point_maze)
         "recent_window": 0,
         "replay_capacity": 2_000_000,
         "eval_every": 200,
