@@ -199,9 +199,9 @@ class PointMazeCore:
 
     def __init__(self, layout: MazeLayout | None = None) -> None:
         self.layout = layout if layout is not None else load_layout()
-        # One flat table of both axes' boundaries: entry axis * S + i * W + k + 1 tells whether
-        # the boundary at coordinate i - 0.5 along `axis` is blocked in cell k of the other axis,
-        # k = -1..size (cells outside the maze: open; only reached beyond an outer wall).
+        # One flat table of both axes' boundaries: entry [axis, i, k + 1] tells whether the
+        # boundary at coordinate i - 0.5 along `axis` is blocked in cell k of the other axis,
+        # k = -1..size (cells outside the maze: open; only looked up beyond an outer wall).
         size = self.layout.size
         table = np.zeros((2, size + 1, size + 2), dtype=bool)
         table[0, :, 1:-1] = self.layout.vwall
