@@ -412,6 +412,91 @@ def test_start_is_in_cell_zero_away_from_its_walls() -> None:
     np.testing.assert_allclose(starts.mean(axis=0), 0.02, atol=0.03)
 
 
+def cell_walls(cell: np.ndarray) -> dict[str, bool]:
+    """Which sides of ``cell`` (x, y) are blocked, read from the layout text."""
+    x, y = (int(c) for c in cell)
+    lines = LAYOUT_TEXT.splitlines()
+    row = lines[2 * (9 - y) + 1]
+    return {
+        "left": row[4 * x] == "|",
+        "right": row[4 * x + 4] == "|",
+        "top": lines[2 * (9 - y)][4 * x + 1 : 4 * x + 4] == "---",
+        "bottom": lines[2 * (9 - y) + 2][4 * x + 1 : 4 * x + 4] == "---",
+    }
+
+
+def eval_goal_draws(env: PointMazeEnv, index: int, seed: int, n: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    return np.array([env.eval_goal(index, rng) for _ in range(n)])
+
+
+class ShiftFeed:
+    """A stand-in generator whose ``uniform`` returns the given shifts one after another."""
+
+    def __init__(self, shifts: np.ndarray) -> None:
+        self.shifts = iter(shifts)
+
+    def uniform(self, low: float, high: float, size: int) -> np.ndarray:
+        return next(self.shifts)
+
+
+def test_eval_goal_rule_is_the_originals_probe() -> None:
+    """``sample_goal(min_wall_dist=0.175)``: a candidate uniform in the cell is kept iff the move
+    of 0.175 per axis towards the sides it lies on crosses no wall (segment-wall intersection
+    here); next to an open side that move may leave the cell first, so a goal can lie closer than
+    0.175 to a wall of its cell where that wall ends at the open side (as in the original)."""
+    env = PointMazeEnv()
+    shifts = np.random.default_rng(0).uniform(-0.5, 0.5, (400, 2))
+    close_to_a_wall = 0
+    for index, centre in enumerate(EVAL_GOALS):
+        candidates = centre + shifts
+        clear = ~crossed_walls(candidates, candidates + 0.175 * np.sign(shifts)).any(axis=1)
+        kept = np.flatnonzero(clear)
+        for k in range(0, kept[-1], 7):
+            goal = env.eval_goal(index, ShiftFeed(shifts[k:]))
+            np.testing.assert_array_equal(goal, candidates[kept[kept >= k][0]].astype(np.float32))
+        inside = (np.abs(shifts) <= 0.325).all(axis=1)  # the probe stays in the cell
+        assert (wall_distance(candidates[clear & inside]) >= 0.175 - 1e-9).all()
+        close_to_a_wall += (wall_distance(candidates[clear]) < 0.175).sum()
+    assert close_to_a_wall > 0
+
+
+def test_eval_goals_are_drawn_in_their_cell_clear_of_its_walls() -> None:
+    """Uniform in the goal's cell and, where the 0.175 probe stays in it, at least 0.175 from
+    each of its walls, up to its open sides; a fresh draw each time."""
+    env = PointMazeEnv()
+    for index, centre in enumerate(EVAL_GOALS):
+        goals = eval_goal_draws(env, index, seed=index, n=600)
+        assert goals.dtype == np.float32 and goals.shape == (600, 2)
+        assert (cells(goals) == centre).all()
+        shift = goals - centre
+        assert not crossed_walls(goals, goals + 0.175 * np.sign(shift)).any()
+        assert len(np.unique(goals, axis=0)) == len(goals)
+        inside = (np.abs(shift) <= 0.325).all(axis=1)
+        assert (wall_distance(goals[inside]) >= 0.175 - 1e-6).all()
+        # The farthest draw towards each side, of those away from the cell's other sides: 0.5 -
+        # 0.175 from a wall, up to an open side.
+        across = np.abs(shift[:, ::-1]) <= 0.325
+        reach = {
+            "left": -shift[across[:, 0], 0].min(),
+            "right": shift[across[:, 0], 0].max(),
+            "bottom": -shift[across[:, 1], 1].min(),
+            "top": shift[across[:, 1], 1].max(),
+        }
+        for side, blocked in cell_walls(centre).items():
+            if blocked:
+                assert 0.3 < reach[side] <= 0.325 + 1e-6, (index, side, reach[side])
+            else:
+                assert reach[side] > 0.47, (index, side, reach[side])
+
+
+def test_eval_goals_reproduce_per_seed() -> None:
+    env = PointMazeEnv()
+    first = eval_goal_draws(env, 4, seed=3, n=20)
+    np.testing.assert_array_equal(first, eval_goal_draws(PointMazeEnv(), 4, seed=3, n=20))
+    assert not (first == eval_goal_draws(env, 4, seed=4, n=20)).all(axis=1).any()
+
+
 def test_actions_scale_linearly_to_095() -> None:
     """The action space is [-1, 1], mapped linearly onto displacements of 0.95 per unit: a = 1
     moves 0.95, a = 0.5 moves 0.475, and 0.96-1 move differently (no dead zone). A move up from
@@ -542,8 +627,6 @@ def test_success_threshold() -> None:
     state = np.float32([3.0, 4.0])
     assert env.success(state, state + 0.14 * direction)
     assert not env.success(state, state + 0.16 * direction)
-    assert env.success_cell(np.float32([3.4, 4.4]), np.float32([3.0, 4.0]))
-    assert not env.success_cell(np.float32([3.6, 4.0]), np.float32([3.0, 4.0]))
     for dist, expected in [(0.14, True), (0.16, False)]:
         obs, _ = env.reset(seed=5)
         goal = obs["state"] + dist * direction
@@ -551,6 +634,27 @@ def test_success_threshold() -> None:
         _, reward, _, _, info = env.step(np.zeros(2, dtype=np.float32))
         assert info["success"] is expected and info["success_cell"] is True
         assert reward == float(expected)
+
+
+def test_lenient_success_is_07_from_the_goal_cells_centre() -> None:
+    """The original's ``metric_success_cell``: L2 < 0.7 to the centre of the goal's cell, whatever
+    the goal's position in it; a neighbouring cell counts, a far corner of its own does not."""
+    env = PointMazeEnv()
+    goal = np.float32([3.2, 3.9])  # in cell (3, 4)
+    assert env.success_cell(np.float32([3.6, 4.0]), goal)  # 0.6 from (3, 4), in cell (4, 4)
+    assert env.success_cell(np.float32([3.0, 3.45]), goal)  # 0.55 from it, in cell (3, 3)
+    assert not env.success_cell(np.float32([3.8, 4.0]), goal)  # 0.8
+    assert not env.success_cell(np.float32([3.499, 4.499]), goal)  # 0.706, in cell (3, 4)
+    assert env.success_cell(np.float32([3.49, 4.49]), goal)  # 0.693
+    # The info of every step carries it: starts in cell (0, 0), a goal in cell (1, 0).
+    seen = set()
+    for seed in range(40):
+        start, _ = env.reset(seed=seed)
+        _, info = env.set_goal(np.float32([0.8, 0.2]))
+        expected = bool(np.linalg.norm(start["state"] - [1.0, 0.0]) < 0.7)
+        assert info["success_cell"] is expected
+        seen.add(expected)
+    assert seen == {True, False}
 
 
 def test_truncation_after_50_steps() -> None:

@@ -57,6 +57,18 @@ def test_physical_action_is_linear_and_exact_identity_for_unit_ranges() -> None:
     np.testing.assert_array_equal(OffsetEnv().physical_action(np.array([-2.0, 5.0])), [0, 4])
 
 
+def test_default_eval_goal_is_the_fixed_goal_and_draws_nothing() -> None:
+    class FixedGoalsEnv(GoalEnv):
+        def eval_goals(self) -> np.ndarray:
+            return np.arange(6, dtype=np.float32).reshape(3, 2)
+
+    env, rng = FixedGoalsEnv(), np.random.default_rng(0)
+    state = rng.bit_generator.state
+    for i, goal in enumerate(env.eval_goals()):
+        np.testing.assert_array_equal(env.eval_goal(i, rng), goal)
+    assert rng.bit_generator.state == state
+
+
 def test_describe_envs() -> None:
     rows = describe_envs()
     assert [row["name"] for row in rows] == env_names()

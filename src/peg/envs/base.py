@@ -37,6 +37,12 @@ class GoalEnv(gym.Env):
         """The fixed evaluation goals, shape (num_goals, goal_dim), in the paper's order."""
         raise NotImplementedError
 
+    def eval_goal(self, index: int, rng: np.random.Generator) -> np.ndarray:
+        """The goal of one evaluation episode for evaluation goal ``index``: ``eval_goals()[index]``
+        for envs with fixed goals (``rng`` unused); envs whose original draws a goal per episode
+        (Point Maze) draw it from ``rng``."""
+        return self.eval_goals()[index]
+
     def goal_groups(self) -> dict[str, range]:
         """Named subsets of the evaluation goals (indices) whose mean success is also reported,
         e.g. ``{"towers3": range(9, 15)}``; none by default."""

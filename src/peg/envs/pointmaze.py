@@ -10,8 +10,10 @@ moves along the straight segment p -> p + d; at the first wall that the segment 
 short of the wall by a repulsion uniform in [0, 0.01) on the blocked axis, and goes on with the
 rest of the displacement's component parallel to that wall (which may stop at a second wall).
 So no step crosses a wall, not even next to a corner. The start is uniform in cell (0, 0),
-redrawn until it is at least 0.05 from the cell's walls on the sides it lies towards. Actions in
-[-1, 1] map linearly onto displacements in [-0.95, 0.95] (the original's ``NormalizeAction``).
+redrawn until it is at least 0.05 from the cell's walls on the sides it lies towards; an
+evaluation episode's goal is drawn the same way in its goal's cell with 0.175
+(`PointMazeEnv.eval_goal`). Actions in [-1, 1] map linearly onto displacements in [-0.95, 0.95]
+(the original's ``NormalizeAction``).
 
 Deliberate differences from the original, none of them visible in practice:
 
@@ -51,6 +53,10 @@ EPISODE_LENGTH = 50
 SUCCESS_DISTANCE = 0.15
 REPULSION = 0.01
 START_WALL_DISTANCE = 0.05
+# The original's evaluation goals keep ``min_wall_dist=0.025 + dist_threshold`` from the walls.
+GOAL_WALL_DISTANCE = 0.025 + SUCCESS_DISTANCE
+# The lenient success: L2 distance below this to the goal cell's centre (reported only).
+LENIENT_DISTANCE = 0.7
 # Distance kept from blocked walls. Well above float32 resolution on [-0.5, 9.5] (~1e-6), so the
 # float32 state reported to agents never lies on the wrong side of a wall.
 WALL_MARGIN = 1e-5
@@ -291,15 +297,20 @@ class PointMazeCore:
         hi = np.where(self._blocked(cell + 1, other), cell + 0.5 - WALL_MARGIN, np.inf)
         return np.clip(pos, lo, hi)
 
-    def sample_start(self, rng: np.random.Generator) -> np.ndarray:
-        """A start position (2,) as the original's ``Maze.sample_start``: uniform in the start
-        cell, redrawn until a move of 0.05 per axis towards the side it lies on crosses no wall
-        (so at least 0.05 from the cell's walls on those sides)."""
-        centre = np.asarray(self.layout.start_cell, dtype=np.float64)
+    def sample_in_cell(
+        self, cell: np.ndarray, wall_distance: float, rng: np.random.Generator
+    ) -> np.ndarray:
+        """A position (2,) uniform in ``cell``, redrawn until a move of ``wall_distance`` per axis
+        towards the side it lies on crosses no wall: the test of the original's
+        ``Maze.sample_start`` (0.05, the start) and ``Maze.sample_goal`` (0.175, evaluation
+        goals). So it is at least that far from the cell's walls on those sides, except where the
+        move leaves the cell through an open side first: beside a wall that ends at that side it
+        may come closer, as in the original."""
+        centre = np.asarray(cell, dtype=np.float64)
         while True:
             shift = rng.uniform(-0.5, 0.5, 2)
             pos = centre + shift
-            probe = START_WALL_DISTANCE * np.sign(shift)
+            probe = wall_distance * np.sign(shift)
             if not self.crossings(pos[None], probe[None]).blocked.any():
                 return pos
 
@@ -414,8 +425,15 @@ class PointMazeEnv(GoalEnv):
         self._steps = 0
 
     def eval_goals(self) -> np.ndarray:
-        """The 11 evaluation goals (11, 2) in the paper's order."""
+        """The 11 evaluation goal cells' centres (11, 2) in the paper's order."""
         return EVAL_GOALS.copy()
+
+    def eval_goal(self, index: int, rng: np.random.Generator) -> np.ndarray:
+        """As the original's test-mode reset, a fresh draw per episode: uniform in the cell of
+        evaluation goal ``index``, redrawn until a move of 0.175 (0.025 + the success distance)
+        per axis towards the sides it lies on crosses no wall (`PointMazeCore.sample_in_cell`)."""
+        pos = self.core.sample_in_cell(EVAL_GOALS[index], GOAL_WALL_DISTANCE, rng)
+        return pos.astype(np.float32)
 
     def success(self, state: np.ndarray, goal: np.ndarray) -> bool:
         """L2 distance between ``state`` and ``goal`` below 0.15."""
@@ -424,8 +442,12 @@ class PointMazeEnv(GoalEnv):
 
     @staticmethod
     def success_cell(state: np.ndarray, goal: np.ndarray) -> bool:
-        """The lenient success: ``state`` is in the goal's cell."""
-        return bool((cell_of(state) == cell_of(goal)).all())
+        """The original's lenient success (``metric_success_cell``, reported only): ``state``
+        within L2 distance 0.7 of the centre of ``goal``'s cell (so also from a neighbouring
+        cell, and not from every corner of its own)."""
+        centre = cell_of(np.asarray(goal)[:2])
+        diff = np.asarray(state, np.float64)[:2] - centre
+        return bool(np.linalg.norm(diff) < LENIENT_DISTANCE)
 
     def goal_observation(self, goal: np.ndarray) -> np.ndarray:
         """The goal vector (float32) or, for the pixel variant, the agent rendered at it."""
@@ -448,11 +470,13 @@ class PointMazeEnv(GoalEnv):
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         """Start in a uniform position inside cell (0, 0), at least 0.05 from its walls
-        (`PointMazeCore.sample_start`). ``options={"goal": (x, y)}`` sets the goal (clipped to the
-        domain); otherwise a random evaluation goal is drawn."""
+        (`PointMazeCore.sample_in_cell`). ``options={"goal": (x, y)}`` sets the goal (clipped to
+        the domain); otherwise a random evaluation goal's cell centre."""
         super().reset(seed=seed)
         # The start is drawn first so that it does not depend on whether a goal is given.
-        self._pos = self.core.sample_start(self.np_random)
+        self._pos = self.core.sample_in_cell(
+            self.core.layout.start_cell, START_WALL_DISTANCE, self.np_random
+        )
         self._steps = 0
         return self.set_goal(self.reset_goal(options))
 

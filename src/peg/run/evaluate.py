@@ -1,4 +1,4 @@
-"""Evaluation: the deterministic achiever on the environment's fixed goal list."""
+"""Evaluation: the deterministic achiever on the environment's evaluation goals."""
 
 from __future__ import annotations
 
@@ -42,11 +42,14 @@ def evaluate(
     envs: Sequence[GoalEnv], agent: Agent, episodes: int, rng: np.random.Generator
 ) -> dict[str, object]:
     """Success per goal (mean over `episodes`, each the max over its steps), their mean and the
-    mean over each of the environment's goal groups."""
+    mean over each of the environment's goal groups. Each episode's goal is
+    `GoalEnv.eval_goal` of its goal index, drawn from `rng` (before the episodes' seeds);
+    ``"goals"`` is the list `eval_goals()`."""
     goals = envs[0].eval_goals()
     jobs = np.repeat(np.arange(len(goals)), episodes)
+    episode_goals = np.stack([envs[0].eval_goal(int(g), rng) for g in jobs])
     success = np.zeros(len(goals))
-    for g, ep in zip(jobs, goal_episodes(envs, agent, goals[jobs], rng), strict=True):
+    for g, ep in zip(jobs, goal_episodes(envs, agent, episode_goals, rng), strict=True):
         success[g] += float(ep["success"].any()) / episodes
     return {
         "success_mean": float(success.mean()),
