@@ -62,24 +62,25 @@ class Agent(nn.Module):
         """One update: world model, achiever + temporal distance, ensemble, explorer."""
         with self.autocast():
             wm_loss, post, wm_metrics = self.wm.loss(batch)
-        embed = wm_metrics.pop("_embed")
         wm_ok = optimizer_step(wm_loss, self.wm_opt, self.wm.parameters(), self.cfg.model.grad_clip)
 
         post = post.detach()
         start = post.map(lambda x: x.reshape(-1, x.shape[-1]))
-        flat_embed = embed.detach().reshape(-1, embed.shape[-1])
-        count = flat_embed.shape[0]
+        b, t = batch["obs"].shape[:2]
+        count = b * t
         # Which replay sequence each start comes from (D's negatives pair different ones). It is
         # made on the host, where D draws its pairs, so that nothing here waits on the device.
-        sequence = torch.arange(embed.shape[0]).repeat_interleave(embed.shape[1])
-        # Training goals: embeddings of other states of the same batch, shuffled.
-        goals = flat_embed[torch.randperm(count, device=flat_embed.device)]
+        sequence = torch.arange(b).repeat_interleave(t)
+        # Training goals: other states of the same batch, shuffled, embedded by the encoder as
+        # the world-model step left it (the original encodes them inside the achiever's update).
+        goal_obs = batch["obs"].flatten(0, 1)[torch.randperm(count, device=self.device)]
         starts = self.cfg.behavior.imagine_starts
         if 0 < starts < count:
             keep = torch.randperm(count)[:starts]
             sequence = sequence[keep]
-            keep = keep.to(flat_embed.device)
-            start, goals = start.map(lambda x: x[keep]), goals[keep]
+            keep = keep.to(self.device)
+            start, goal_obs = start.map(lambda x: x[keep]), goal_obs[keep]
+        goals = self.encode_goal(goal_obs)
         with self.autocast():
             metrics = dict(wm_metrics)
             metrics.update(self.achiever.train_step(self.wm, start, goals, sequence))
@@ -101,8 +102,8 @@ class Agent(nn.Module):
 
     @torch.no_grad()
     def encode_goal(self, goal_obs) -> torch.Tensor:
-        """Encoder embedding (float32) of observations (N, ...): goals, or the observation
-        just reached for `goal_distance` and `observe`."""
+        """Encoder embedding (float32) of observations (N, ...): goals (in training too), or
+        the observation just reached for `goal_distance` and `observe`."""
         with self.autocast():
             return self.wm.encode(self.to_tensor(goal_obs)).float()
 

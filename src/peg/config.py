@@ -45,6 +45,10 @@ class ModelConfig:
     multiplies every parameter by (1 - weight_decay), as the original (1e-6)."""
     cnn_depth: int = 32
     """Image envs: channels d of the conv encoder (d, 2d, 4d, 8d) and decoder; embedding 32d."""
+    normalise_state: bool = False
+    """State envs: scale the encoder's input to [-1, 1] by the observation bounds. Off: the raw
+    state, as the original (no normalising wrapper for Point Maze, whose (x, y) in [-0.5, 9.5]
+    enters its encoder as it is). The decoder reconstructs the raw state either way."""
 
 
 @dataclass
@@ -218,8 +222,9 @@ class Config:
     """Environments collected in parallel (batched policy inference)."""
     prefill: int = 5_000
     """Random-action environment steps before training."""
-    pretrain: int = 100
-    """Updates right after prefill."""
+    pretrain: int = 101
+    """Updates right after prefill, each on one uniform batch (no recent batch): the original's
+    first update (the one that builds its variables) and its 100 pretraining updates."""
     train_every: int = 5
     """Environment steps per update (an update = one uniform batch and one recent batch)."""
     batch: int = 45
@@ -566,6 +571,11 @@ def validate(cfg: Config) -> None:
     for name, value in positive.items():
         if value <= 0:
             raise ConfigError(f"{name} must be a positive integer, got {value}")
+    if cfg.behavior.horizon < 2:
+        raise ConfigError(
+            f"behavior.horizon must be at least 2 (the actors learn from the returns of "
+            f"states 1..horizon-1), got {cfg.behavior.horizon}"
+        )
     for name, value in {
         "prefill": cfg.prefill,
         "pretrain": cfg.pretrain,

@@ -35,9 +35,9 @@ def test_embed_head_loss_does_not_shape_rssm_or_encoder(agent, batch):
 
 
 def test_achiever_actor_loss_reaches_actor_through_dynamics(agent, batch):
-    _, post, metrics = agent.wm.loss(batch)
+    _, post, _ = agent.wm.loss(batch)
     start = post.detach().map(lambda x: x.reshape(-1, x.shape[-1]))
-    goal = metrics["_embed"].detach().reshape(-1, agent.wm.embed_dim)
+    goal = agent.encode_goal(batch["obs"].flatten(0, 1))
     ac = agent.achiever.ac
     with frozen(agent.wm, agent.achiever.distance):
         imagined = agent.achiever.objective(agent.wm, start, goal)
@@ -67,13 +67,16 @@ def test_full_update_changes_every_part(agent, batch):
         "explorer.disagreement",
     ):
         assert any(n.startswith(prefix) for n in changed), prefix
-    assert not any(n.startswith(("achiever.ac.slow", "explorer.ac.slow")) for n in changed)
+    # The first update ends by copying each critic into its slow target (the original's schedule).
+    for ac in (agent.achiever.ac, agent.explorer.ac):
+        for slow, critic in zip(ac.slow_critic.parameters(), ac.critic.parameters(), strict=True):
+            assert torch.equal(slow, critic)
 
 
 def test_actor_sees_imagined_states_through_a_stop_gradient(agent, batch):
-    _, post, metrics = agent.wm.loss(batch)
+    _, post, _ = agent.wm.loss(batch)
     start = post.detach().map(lambda x: x.reshape(-1, x.shape[-1]).requires_grad_(True))
-    goal = metrics["_embed"].detach().reshape(-1, agent.wm.embed_dim)
+    goal = agent.encode_goal(batch["obs"].flatten(0, 1))
     states, _, entropy = agent.achiever.ac.imagine(agent.wm.rssm, start, goal, 3)
     # The entropy depends on the states only through the actor's inputs: no gradient reaches
     # the start state (Dreamer's stop-gradient), while the states themselves stay differentiable.
@@ -86,9 +89,9 @@ def test_actor_sees_imagined_states_through_a_stop_gradient(agent, batch):
 def _objective_and_grads(agent, batch, behaviour: str, recompute: bool):
     """One behaviour's actor loss, its actor gradients and the bytes its graph saved."""
     torch.manual_seed(3)
-    _, post, metrics = agent.wm.loss(batch)
+    _, post, _ = agent.wm.loss(batch)
     start = post.detach().map(lambda x: x.reshape(-1, x.shape[-1]))
-    goal = metrics["_embed"].detach().reshape(-1, agent.wm.embed_dim)
+    goal = agent.encode_goal(batch["obs"].flatten(0, 1))
     owner = getattr(agent, behaviour)
     owner.ac.cfg.recompute_rollouts = recompute
     saved: list[int] = []

@@ -1,19 +1,24 @@
 """Conventions of the original (PEG_FACTS section 9): the ensemble's input, the precision of the
-intrinsic reward and of the heads under bf16 autocast, and the weight decay of every optimiser."""
+intrinsic reward and of the heads under bf16 autocast, the weight decay of every optimiser, the
+GRU, the action sample's clip, the slow critic's schedule, the encoder's input, the training
+goals' embeddings and the pretraining updates. (The reward/value alignment: test_alignment.py.)"""
 
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import pytest
 import torch
 
 from peg.agent import Agent, obs_spec
+from peg.behavior.achiever import Achiever
 from peg.behavior.actor_critic import frozen
 from peg.behavior.explorer import Disagreement
-from peg.config import BehaviorConfig
-from peg.models.nets import EnsembleMLP
+from peg.config import BehaviorConfig, base_config
+from peg.models.nets import EnsembleMLP, LayerNormGRUCell, TruncatedNormal
 from peg.optim import adam, load_optimizer_state, optimizer_step
+from peg.run.trainer import Trainer
 
 
 def _record_inputs(monkeypatch) -> list[torch.Tensor]:
@@ -68,20 +73,6 @@ def test_the_ensemble_learns_the_next_step_from_the_action_into_this_one():
     stoch = torch.cat([torch.zeros(64, 1, 2), action[:, :-2]], 1)  # stoch[t + 1] = action[t]
     assert _fit(action[:, :-1], stoch) < 0.02
     assert _fit(action[:, 1:], stoch) > 0.3
-
-
-def test_the_imagined_reward_is_the_disagreement_at_the_state_reached(agent):
-    """rewards[t] of transition t -> t+1: the heads at (feat[t+1], action[t]), action[t] the
-    action that led into t+1 (the original's reward of step t+1)."""
-    torch.manual_seed(0)
-    start = agent.wm.rssm.initial(6, agent.device)
-    start.stoch.normal_()
-    with torch.no_grad():
-        states, actions, _ = agent.explorer.ac.imagine(agent.wm.rssm, start, None, 4)
-        rewards = agent.explorer.reward(states, actions)
-        want = agent.explorer.disagreement.reward(states.feat()[1:], actions)
-    assert rewards.shape == (4, 6)
-    torch.testing.assert_close(rewards, want)
 
 
 def test_bf16_autocast_keeps_the_disagreement_of_near_identical_heads():
@@ -182,3 +173,124 @@ def test_a_state_saved_with_the_old_weight_decay_loads_with_the_configs():
     for p in net.parameters():
         assert torch.equal(opt.state[p]["exp_avg"], old.state[p]["exp_avg"])
         assert float(opt.state[p]["step"]) == 1.0
+
+
+def test_the_gru_cell_is_dreamerv2s_keras_cell():
+    """Dense with a bias, then a LayerNorm with Keras's epsilon 1e-3 (the gate pre-activations
+    here have a variance near 1e-3, where the epsilon matters), update bias -1."""
+    torch.manual_seed(0)
+    cell = LayerNormGRUCell(3, 2)
+    with torch.no_grad():
+        cell.linear.weight.mul_(0.02)
+        cell.linear.bias.copy_(0.02 * torch.randn(6))
+    x, h = torch.randn(4, 3), torch.randn(4, 2)
+    z = (torch.cat([x, h], -1) @ cell.linear.weight.T + cell.linear.bias).detach()
+    mean, var = z.mean(-1, keepdim=True), z.var(-1, unbiased=False, keepdim=True)
+    assert 1e-4 < float(var.mean()) < 1e-2
+    reset, cand, update = ((z - mean) / torch.sqrt(var + 1e-3)).chunk(3, -1)
+    cand = torch.tanh(torch.sigmoid(reset) * cand)
+    update = torch.sigmoid(update - 1)
+    torch.testing.assert_close(cell(x, h), update * cand + (1 - update) * h)
+
+
+def test_the_action_sample_is_clipped_with_a_straight_through_gradient(monkeypatch):
+    """A sample within 1e-6 of the bound takes the clipped value and keeps its own gradient,
+    as DreamerV2's `TruncNormalDist.sample` (`x - stop_gradient(x) + stop_gradient(clipped)`)."""
+    loc = torch.tensor([0.99], dtype=torch.float64, requires_grad=True)
+    scale = torch.tensor([0.1], dtype=torch.float64, requires_grad=True)
+    u = 1 - 3e-6
+    monkeypatch.setattr(torch, "rand_like", lambda x: torch.full_like(x, u))
+    x = TruncatedNormal(loc, scale).rsample()
+    assert float(x.detach()) == 1 - 1e-6
+    grads = torch.autograd.grad(x.sum(), [loc, scale])
+
+    def ndtr(v):
+        return 0.5 * (1 + torch.erf(v / math.sqrt(2)))
+
+    a, b = (-1 - loc) / scale, (1 - loc) / scale
+    raw = loc + scale * math.sqrt(2) * torch.erfinv(2 * (ndtr(a) + u * (ndtr(b) - ndtr(a))) - 1)
+    assert 1 - 1e-6 < float(raw.detach()) < 1  # the unclipped sample, 4e-7 from the bound
+    want = torch.autograd.grad(raw.sum(), [loc, scale])
+    assert all(float(w.abs()) > 1e-6 for w in want)
+    for got, w in zip(grads, want, strict=True):
+        torch.testing.assert_close(got, w, rtol=1e-6, atol=0)
+
+
+def test_the_slow_critic_is_a_copy_after_updates_1_then_every_n(agent, batch):
+    """The original's target network: its own initialisation, then a copy of the critic after
+    update 1, 1 + n, 1 + 2n, ... (`_updates % n == 0` before the count goes up)."""
+    agent.cfg.behavior.slow_target_every = 3
+    acs = (agent.achiever.ac, agent.explorer.ac)
+
+    def is_copy(ac) -> bool:
+        pairs = zip(ac.slow_critic.parameters(), ac.critic.parameters(), strict=True)
+        return all(torch.equal(s, c) for s, c in pairs)
+
+    assert not any(is_copy(ac) for ac in acs)
+    copied = []
+    for update in range(1, 6):
+        agent.train_step(batch)
+        states = {is_copy(ac) for ac in acs}
+        assert len(states) == 1
+        if states.pop():
+            copied.append(update)
+    assert copied == [1, 4]
+
+
+def test_the_encoder_reads_the_raw_state(agent, maze, debug_cfg):
+    """The original feeds Point Maze's (x, y) in [-0.5, 9.5] to its encoder as it is; the
+    scaled input stays available (`model.normalise_state`)."""
+    for preset in ((), ("paper",), ("cpu",)):
+        assert base_config("pointmaze", preset).model.normalise_state is False
+    obs = torch.tensor([[-0.5, 9.5], [3.0, 4.0]])
+    torch.testing.assert_close(agent.wm.encode(obs), agent.wm.encoder(obs))
+    debug_cfg.model.normalise_state = True
+    scaled = Agent(obs_spec(maze), debug_cfg, torch.device("cpu"), "fp32")
+    torch.testing.assert_close(scaled.wm.encode(obs), scaled.wm.encoder((obs - 4.5) / 5))
+    # The decoder reconstructs the raw state either way.
+    assert torch.equal(scaled.wm.target(obs), obs) and torch.equal(agent.wm.target(obs), obs)
+
+
+def test_training_goals_are_embedded_by_the_encoder_after_its_step(agent, batch, monkeypatch):
+    """The original encodes the training goals inside the achiever's update, after the world
+    model's step: every goal is the new encoder's embedding of one state of the batch."""
+    seen = {}
+    train_step = Achiever.train_step
+
+    def spy(self, wm, start, goal_embed, sequence):
+        seen["goals"] = goal_embed.clone()
+        return train_step(self, wm, start, goal_embed, sequence)
+
+    monkeypatch.setattr(Achiever, "train_step", spy)
+    obs = batch["obs"].flatten(0, 1)
+    before = agent.encode_goal(obs)
+    agent.train_step(batch)
+    after = agent.encode_goal(obs)
+    assert not torch.allclose(before, after)  # the step moved the encoder
+    # Exactly the new embeddings, each state once (debug: every state is an imagination start).
+    match = torch.cdist(seen["goals"], after).argmin(1)
+    assert sorted(match.tolist()) == list(range(len(obs)))
+    torch.testing.assert_close(seen["goals"], after[match], rtol=0, atol=1e-6)
+
+
+def test_pretraining_trains_on_uniform_batches_only(debug_cfg, tmp_path):
+    """The original's 1 + 100 pretraining updates each take one uniform batch; the recent
+    batch joins the updates after them."""
+    for preset in ((), ("paper",), ("cpu",)):
+        assert base_config("pointmaze", preset).pretrain == 101
+    cfg = debug_cfg
+    cfg.logdir, cfg.steps, cfg.recent_batch = str(tmp_path / "run"), 300, True
+    trainer = Trainer(cfg)
+    calls = []
+    train_batch = trainer.train_batch
+
+    def spy(recent: bool) -> dict[str, float]:
+        calls.append((trainer.updates, recent))
+        return train_batch(recent)
+
+    trainer.train_batch = spy
+    trainer.train()
+    assert trainer.updates == cfg.pretrain + (cfg.steps - cfg.prefill) // cfg.train_every
+    pretraining = [(u, False) for u in range(cfg.pretrain)]
+    later = [(u, r) for u in range(cfg.pretrain, trainer.updates) for r in (False, True)]
+    assert calls == pretraining + later

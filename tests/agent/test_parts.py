@@ -23,17 +23,20 @@ def test_temporal_distance_labels_on_a_hand_made_rollout():
     # Six rollouts started from three replay sequences (two each).
     sequence = torch.tensor([0, 0, 1, 1, 2, 2])
     pos, neg = td.pairs(length=16, sequence=sequence)
-    # Positives: same rollout, goal not before the current state, label (j - i) / 15.
+    # Positives: same rollout, goal not before the current state, label (j - i) / 15, over the
+    # first 15 of the 16 states (the original's grid over imag_horizon = 15 time indices).
     assert torch.equal(pos.cur_b, pos.goal_b)
     assert (pos.goal_t >= pos.cur_t).all()
+    assert set(pos.cur_t.tolist()) == set(pos.goal_t.tolist()) == set(range(15))
     assert torch.allclose(pos.labels, (pos.goal_t - pos.cur_t).float() / 15)
-    assert pos.labels.max() <= 1.0
-    # Uniform over the 136 pairs i <= j: 16 of them have gap 0 (the old min/max draw gave 1/16).
-    assert abs(float((pos.labels == 0).float().mean()) - 16 / 136) < 0.03
-    # Negatives: rollouts of different replay sequences, label 16 / 15.
+    assert pos.labels.max() <= 14 / 15
+    # Uniform over the 120 pairs i <= j: 15 of them have gap 0 (the old min/max draw gave 1/15).
+    assert abs(float((pos.labels == 0).float().mean()) - 15 / 120) < 0.03
+    # Negatives: any states of rollouts of different replay sequences, label 16 / 15.
     assert len(neg.labels) == 2000
     assert (sequence[neg.cur_b] != sequence[neg.goal_b]).all()
     assert set(neg.goal_b.tolist()) == set(range(6))
+    assert set(neg.cur_t.tolist()) == set(neg.goal_t.tolist()) == set(range(16))
     assert torch.allclose(neg.labels, torch.full((2000,), 16 / 15))
     # A rollout whose embedding is its time index: D can fit the labels exactly in principle.
     embeds = torch.arange(16.0).view(16, 1, 1).expand(16, 6, 1)

@@ -39,9 +39,9 @@ def _check_compiled(debug_cfg, maze, monkeypatch, recompute: bool) -> None:
     results = []
     for agent in (eager, compiled):
         torch.manual_seed(0)
-        _, post, metrics = agent.wm.loss(batch)
+        _, post, _ = agent.wm.loss(batch)
         start = post.detach().map(lambda x: x.reshape(-1, x.shape[-1]))
-        goal = metrics["_embed"].detach().reshape(-1, agent.wm.embed_dim)
+        goal = agent.encode_goal(batch["obs"].flatten(0, 1))
         # The disagreement reward in three chunks, as at large sizes.
         rows = -(-debug_cfg.behavior.horizon * start.stoch.shape[0] // 3)
         b = debug_cfg.behavior

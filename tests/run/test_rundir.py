@@ -34,7 +34,7 @@ def _set_revision(logdir: Path, revision: object) -> None:
     """Rewrite config.yaml with another revision (None: without one, as older peg wrote it)."""
     path = logdir / "config.yaml"
     data = yaml.safe_load(path.read_text())
-    data.pop("revision")
+    data.pop("revision", None)
     if revision is not None:
         data = {"revision": revision, **data}
     path.write_text(yaml.safe_dump(data, sort_keys=False))
@@ -57,7 +57,13 @@ def test_a_run_of_older_code_is_refused_naming_what_changed(run, capsys):
     for extra in ([], ["--force-config"]):
         line = _refused([*args, *extra], logdir, capsys)
         assert f"written by an older peg (revision 1, this is revision {REVISION}" in line
-        assert REVISIONS[2] in line and "train in a new logdir" in line
+        assert f"{REVISIONS[2]}; {REVISIONS[3]}" in line and "train in a new logdir" in line
+    # Revision 2's runs trained with the reward of the state reached: refused, naming the change.
+    assert REVISION == 3 and "reward/value alignment" in REVISIONS[3]
+    _set_revision(logdir, 2)
+    line = _refused(args, logdir, capsys)
+    assert "(revision 2, this is revision 3: " + REVISIONS[3] + ")" in line
+    assert REVISIONS[2] not in line
     # Reading it stays possible (peg eval, reports): only continuing it is refused.
     assert load_saved_config(logdir) is not None
 

@@ -51,15 +51,17 @@ class TemporalDistance(nn.Module):
         tensor, names the replay sequence each rollout started from. The pairs are drawn on the
         host and copied to D's device, which never waits for the device.
 
-        Positives: (i, b) -> (j, b), drawn uniformly from the pairs i <= j of one rollout,
-        labelled (j - i) / horizon. Negatives: states of rollouts started from different replay
+        Positives: (i, b) -> (j, b), drawn uniformly from the pairs i <= j of one rollout
+        among its first `length - 1` states (as the original's index grid over `imag_horizon`
+        steps of its `imag_horizon + 1` states: the last state is never a positive), labelled
+        (j - i) / horizon. Negatives: any states of rollouts started from different replay
         sequences, labelled length / horizon; None when the factor is 0 or all rollouts share
         one sequence.
         """
         cfg = self.cfg
         dev = self.net[0].weight.device
         rollouts = sequence.shape[0]
-        grid = torch.triu_indices(length, length)  # every (i, j) with i <= j
+        grid = torch.triu_indices(length - 1, length - 1)  # every (i, j) with i <= j
         pick = torch.randint(0, grid.shape[1], (cfg.td_positives,), generator=generator)
         i, j = grid[0, pick], grid[1, pick]
         b = torch.randint(0, rollouts, (cfg.td_positives,), generator=generator)
@@ -107,9 +109,9 @@ class Achiever(nn.Module):
         self.distance = TemporalDistance(wm.embed_dim, cfg)
 
     def reward(self, wm: WorldModel, feat: torch.Tensor, goal_embed: torch.Tensor) -> torch.Tensor:
-        """Rewards (H, N) for reaching states 1..H of features `feat` (H+1, N, F): minus the
-        temporal distance to the goal."""
-        feats = feat[1:]
+        """Rewards (H, N) of states 0..H-1 of features `feat` (H+1, N, F), each state's own
+        (`ActorCritic.actor_objective`): minus the temporal distance to the goal."""
+        feats = feat[:-1]
         goal = goal_embed.unsqueeze(0).expand(feats.shape[0], -1, -1)
         return -self.distance(wm.embed_head(feats), goal)
 

@@ -6,7 +6,6 @@ Shared by the achiever (conditioned on a goal embedding) and the explorer (no co
 from __future__ import annotations
 
 import contextlib
-import copy
 import itertools
 from collections.abc import Callable
 from typing import NamedTuple
@@ -30,8 +29,10 @@ def frozen(*modules: nn.Module) -> contextlib.AbstractContextManager[None]:
 def lambda_returns(
     rewards: torch.Tensor, values: torch.Tensor, discount: float, lam: float
 ) -> torch.Tensor:
-    """TD(lambda) targets. rewards (H, N) for transitions t -> t+1, values (H+1, N) of states
-    0..H; returns (H, N) targets for states 0..H-1, bootstrapped with values[H]."""
+    """TD(lambda) targets, the original's `lambda_return(reward[:-1], value[:-1], disc[:-1],
+    bootstrap=value[-1])`. rewards (H, N): state t's own reward, of states 0..H-1; values
+    (H+1, N) of states 0..H (values[0] is not read). Returns (H, N) targets of states 0..H-1:
+    R_t = r_t + discount * ((1 - lam) * v_{t+1} + lam * R_{t+1}), with R_H = v_H."""
     out = []
     last = values[-1]
     for t in reversed(range(rewards.shape[0])):
@@ -44,10 +45,10 @@ class Imagined(NamedTuple):
     """An imagined rollout scored for the actor: what `ActorCritic.update` steps on."""
 
     states: State  # (H+1, N): the start and the imagined states
-    rewards: torch.Tensor  # (H, N)
-    returns: torch.Tensor  # (H, N) lambda-returns of states 0..H-1
-    weights: torch.Tensor  # (H, 1) discount of reaching each state
-    entropy: torch.Tensor  # (H, N) the actor's entropy at each step
+    rewards: torch.Tensor  # (H, N) each state's own reward, states 0..H-1
+    returns: torch.Tensor  # (H, N) lambda-returns of states 0..H-1: the critic's targets
+    weights: torch.Tensor  # (H, 1) discount of reaching states 0..H-1
+    entropy: torch.Tensor  # (H-1, N) the actor's entropy at states 0..H-2
     actor_loss: torch.Tensor
 
 
@@ -64,7 +65,9 @@ class ActorCritic(nn.Module):
         inp = feat_size + cond_size
         self.actor = mlp(inp, 2 * action_dim, cfg.units, cfg.layers)
         self.critic = mlp(inp, 1, cfg.units, cfg.layers)
-        self.slow_critic = copy.deepcopy(self.critic).requires_grad_(False)
+        # Initialised on its own, as the original's: the first update's targets read it, then
+        # it is a copy of the critic (`update`).
+        self.slow_critic = mlp(inp, 1, cfg.units, cfg.layers).requires_grad_(False)
         self.actor_opt = adam(self.actor.parameters(), cfg.actor_lr, 1e-5, cfg.weight_decay)
         self.critic_opt = adam(self.critic.parameters(), cfg.critic_lr, 1e-5, cfg.weight_decay)
         self.register_buffer("updates", torch.zeros((), dtype=torch.long))  # kept in checkpoints
@@ -127,26 +130,37 @@ class ActorCritic(nn.Module):
         cond: torch.Tensor | None,
         feat: torch.Tensor | None = None,
     ) -> Imagined:
-        """The actor's loss on an imagined rollout whose rewards, `reward()` (H, N), are
-        differentiable functions of the states (dynamics backprop): minus the discounted
-        lambda-returns and entropy bonus. A reward computed from `states.feat()` passes that
-        tensor as `feat`, and the critic reads the same one.
+        """The actor's loss on an imagined rollout of H steps (states (H+1, N), the actor's
+        entropy (H, N) at states 0..H-1) whose rewards, `reward()` (H, N), are differentiable
+        functions of the states (dynamics backprop), as the original's DreamerV2 actor-critic:
 
-        The rewards are computed after the values, so their backward pass runs first and leaves
-        a fresh gradient for the states, into which the critic's is added in place. In the other
-        order, or from two `feat` tensors, each sum is a new tensor of the states' size (64 MiB
-        at sheeprl's XS sizes)."""
+        - `reward()[t]` is state t's own reward, for states 0..H-1 (the last state's would only
+          be bootstrapped over, so it is not computed);
+        - the targets are the lambda-returns R_0..R_{H-1} (`lambda_returns`) from the slow
+          critic's values of states 1..H;
+        - the actor maximises R_1..R_{H-1} plus the entropy bonus at states 0..H-2, weighted by
+          the discount of reaching states 0..H-2 (R_0 is not the actor's: the start state comes
+          from the replay; the action at state H-1 is trained through the value of state H).
+
+        A reward computed from `states.feat()` passes that tensor as `feat`, and the critic
+        reads the same one. The rewards are computed after the values, so their backward pass
+        runs first and leaves a fresh gradient for the states, into which the critic's is added
+        in place. In the other order, or from two `feat` tensors, each sum is a new tensor of
+        the states' size (64 MiB at sheeprl's XS sizes)."""
         cfg = self.cfg
         values = self.value(states.feat() if feat is None else feat, cond, slow=True)
         rewards = reward()
         returns = lambda_returns(rewards, values, cfg.discount, cfg.lam)
         steps = torch.arange(returns.shape[0], device=returns.device, dtype=returns.dtype)
         weights = (cfg.discount**steps).unsqueeze(1)  # discount of reaching each start state
-        actor_loss = -(weights * (returns + cfg.actor_entropy * entropy)).mean()
+        entropy = entropy[:-1]
+        actor_loss = -(weights[:-1] * (returns[1:] + cfg.actor_entropy * entropy)).mean()
         return Imagined(states, rewards, returns, weights, entropy, actor_loss)
 
     def update(self, imagined: Imagined, cond: torch.Tensor | None) -> dict[str, torch.Tensor]:
-        """One actor step on the rollout's loss and one critic step toward its returns."""
+        """One actor step on the rollout's loss and one critic step: v(s_t) toward R_t for
+        states 0..H-1, weighted by the discount of reaching s_t; then, every
+        `slow_target_every` updates from the first, the slow critic becomes a copy."""
         cfg = self.cfg
         actor_ok = optimizer_step(
             imagined.actor_loss, self.actor_opt, self.actor.parameters(), cfg.grad_clip
@@ -159,10 +173,12 @@ class ActorCritic(nn.Module):
             critic_loss, self.critic_opt, self.critic.parameters(), cfg.grad_clip
         )
 
-        self.host_updates += 1
-        self.updates.fill_(self.host_updates)
+        # As the original: copied when the count of earlier updates is a multiple of
+        # `slow_target_every`, i.e. after updates 1, 101, 201, ...
         if self.host_updates % cfg.slow_target_every == 0:
             self.slow_critic.load_state_dict(self.critic.state_dict())
+        self.host_updates += 1
+        self.updates.fill_(self.host_updates)
         return {
             "actor_loss": imagined.actor_loss.detach(),
             "critic_loss": critic_loss.detach(),

@@ -102,14 +102,14 @@ class Explorer(nn.Module):
         self.disagreement = Disagreement(wm.feat_size, action_dim, wm.cfg.stoch, cfg)
 
     def reward(self, states: State, actions: torch.Tensor) -> torch.Tensor:
-        """Rewards (H, N) for transitions t -> t+1 of an imagined rollout (states (H+1, N),
-        actions (H, N, A), actions[t] taken at state t): the disagreement at the state reached,
-        t+1, and the action that led there, the original's reward of step t+1 (its step-0
-        reward, at the start and a zero action, enters only the start's critic target there,
-        which in this alignment is never formed: returns[t] starts with the reward of t+1)."""
-        # The parts, not feat()[1:]: the backward pass then slices each part's gradient
+        """Rewards (H, N) of states 0..H-1 of an imagined rollout (states (H+1, N), actions
+        (H, N, A), actions[t] taken at state t), each state's own (`ActorCritic.actor_objective`):
+        the disagreement at (feat[t], the action that led into t), zeros into the start, as the
+        original's reward of step t."""
+        into = torch.cat([torch.zeros_like(actions[:1]), actions[:-1]], 0)
+        # The parts, not feat()[:-1]: the backward pass then slices each part's gradient
         # instead of making a (H+1, N, feat) one.
-        return self.disagreement.reward(states.stoch[1:], states.deter[1:], actions)
+        return self.disagreement.reward(states.stoch[:-1], states.deter[:-1], into)
 
     def objective(self, wm: WorldModel, start: State) -> Imagined:
         """The imagined rollout from `start`, its rewards and the actor's loss (one graph under

@@ -16,8 +16,10 @@ def peg_fitness(
     """Fitness (N,) of N goal embeddings from one start latent (batch 1).
 
     The achiever is imagined going to each goal for `horizon` steps; the fitness is the sum of
-    the lambda-returns of the explorer's intrinsic reward along that rollout, bootstrapped with
-    the explorer's slow critic (only the last `last_returns` of them when > 0).
+    the lambda-returns R_0..R_{H-1} of the explorer's intrinsic reward along that rollout, each
+    state's own (the explorer's training convention, `Explorer.reward`), bootstrapped with the
+    explorer's slow critic (only the last `last_returns` of them when > 0): the original's
+    `planner_intr_reward` summed over time.
     """
     n = goal_embed.shape[0]
     start = start.map(lambda x: x.expand(n, *x.shape[1:]))

@@ -83,12 +83,13 @@ def mlp(inp: int, out: int, units: int, layers: int, out_act: bool = False) -> n
 
 
 class LayerNormGRUCell(nn.Module):
-    """GRU cell with LayerNorm on the gate pre-activations (DreamerV2's cell, update bias -1)."""
+    """GRU cell with LayerNorm on the gate pre-activations (DreamerV2's cell, update bias -1):
+    as the original's, the dense layer has a bias and the LayerNorm Keras's epsilon, 1e-3."""
 
     def __init__(self, inp: int, size: int) -> None:
         super().__init__()
-        self.linear = glorot_(nn.Linear(inp + size, 3 * size, bias=False))
-        self.norm = nn.LayerNorm(3 * size)
+        self.linear = glorot_(nn.Linear(inp + size, 3 * size))
+        self.norm = nn.LayerNorm(3 * size, eps=1e-3)
 
     def forward(self, x: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
         parts = self.norm(self.linear(torch.cat([x, h], -1)))
@@ -236,10 +237,13 @@ class TruncatedNormal:
         self._z = (_ndtr(self._beta) - self._cdf_a).clamp_min(1e-6)
 
     def rsample(self) -> torch.Tensor:
+        """A reparameterised sample, clipped to [low + 1e-6, high - 1e-6] with a
+        straight-through gradient (the sample's own), as DreamerV2's `TruncNormalDist`."""
         u = torch.rand_like(self.loc)
-        p = (self._cdf_a + u * self._z).clamp(1e-6, 1 - 1e-6)
+        p = (self._cdf_a + u * self._z).clamp(1e-6, 1 - 1e-6)  # erfinv finite
         x = self.loc + self.scale * _SQRT2 * torch.erfinv(2 * p - 1)
-        return x.clamp(self.low + 1e-6, self.high - 1e-6)
+        clipped = x.detach().clamp(self.low + 1e-6, self.high - 1e-6)
+        return x - x.detach() + clipped  # (x - x) + clipped: exactly the clipped value
 
     def mode(self) -> torch.Tensor:
         return self.loc.clamp(self.low, self.high)

@@ -20,8 +20,9 @@ class ObsSpec:
     """What the world model sees.
 
     ``kind="state"``: a float state vector of ``shape`` with bounds ``low``/``high`` (used to
-    normalise the encoder input). ``kind="image"``: uint8 images ``(H, W, C)``; bounds mean
-    nothing for images (pixels are always 0..255) and are None.
+    normalise the encoder input where ``ModelConfig.normalise_state``). ``kind="image"``: uint8
+    images ``(H, W, C)``; bounds mean nothing for images (pixels are always 0..255) and are
+    None.
     """
 
     kind: str  # "state" or "image"
@@ -40,17 +41,21 @@ class ObsSpec:
 
 
 class StateCodec(nn.Module):
-    """Normalises state vectors to [-1, 1] using the observation bounds (encoder input)."""
+    """State vectors as the encoder's float input: raw, or with `scale` normalised to [-1, 1]
+    using the observation bounds (`ModelConfig.normalise_state`)."""
 
-    def __init__(self, spec: ObsSpec) -> None:
+    def __init__(self, spec: ObsSpec, scale: bool) -> None:
         super().__init__()
-        low = torch.as_tensor(spec.low, dtype=torch.float32)
-        high = torch.as_tensor(spec.high, dtype=torch.float32)
-        self.register_buffer("center", (high + low) / 2)
-        self.register_buffer("half_range", ((high - low) / 2).clamp_min(1e-6))
+        self.scale = scale
+        if scale:
+            low = torch.as_tensor(spec.low, dtype=torch.float32)
+            high = torch.as_tensor(spec.high, dtype=torch.float32)
+            self.register_buffer("center", (high + low) / 2)
+            self.register_buffer("half_range", ((high - low) / 2).clamp_min(1e-6))
 
     def __call__(self, x: torch.Tensor) -> torch.Tensor:
-        return (x.float() - self.center) / self.half_range
+        x = x.float()
+        return (x - self.center) / self.half_range if self.scale else x
 
 
 class ImageCodec(nn.Module):
@@ -80,7 +85,7 @@ class WorldModel(nn.Module):
             self._build_image(spec, cfg)
             return
         obs_dim = int(np.prod(spec.shape))
-        self.normalise = StateCodec(spec)
+        self.normalise = StateCodec(spec, cfg.normalise_state)
         self.encoder = mlp(obs_dim, cfg.units, cfg.units, cfg.layers - 1, out_act=True)
         self.embed_dim = cfg.units
         self.rssm = RSSM(spec.action_dim, self.embed_dim, cfg.deter, cfg.stoch, cfg.hidden)
@@ -148,4 +153,4 @@ class WorldModel(nn.Module):
             "wm/kl": kl_prior.detach(),
             "wm/embed_head": embed_loss.detach(),
         }
-        return loss, post, {**metrics, "_embed": embed}
+        return loss, post, metrics

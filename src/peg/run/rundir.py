@@ -14,7 +14,7 @@ from peg import config as config_lib
 from peg.config import Config
 from peg.errors import ConfigError, PegError, RunDirError
 
-REVISION = 2
+REVISION = 3
 """What a run directory's episodes and checkpoints mean, saved in config.yaml as `revision`: it
 goes up when a change leaves those of older runs unfit to continue under the new code (a run
 directory without it is revision 1). REVISIONS says what each one changed."""
@@ -22,6 +22,10 @@ REVISIONS = {
     2: "issue 22 changed the Point Maze's motion and action scaling, the ensemble's input, the "
     "initialisation, precision and weight decay, the hand-over test, the replay windows and "
     "when the updates run",
+    3: "the agent took the original's reward/value alignment (each imagined state's own "
+    "reward), D's training pairs, GRU bias and LayerNorm epsilon, straight-through action clip, "
+    "slow-critic schedule, raw state encoder input, training goals embedded after the "
+    "world-model step and uniform-only pretraining (1 + 100 updates)",
 }
 REVISION_KEY = "revision"
 

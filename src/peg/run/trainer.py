@@ -209,9 +209,11 @@ class Trainer:
         return self.agent.train_step(to_batch(sample, self.key, self.device))
 
     def update(self) -> dict[str, float]:
+        """One update: a uniform batch, plus a recent one with `recent_batch` after the
+        pretraining updates (the original pretrains on uniform batches only)."""
         faults.point("update")
         metrics = self.train_batch(recent=False)
-        if self.cfg.recent_batch:
+        if self.cfg.recent_batch and self.updates >= self.cfg.pretrain:
             recent = self.train_batch(recent=True)
             metrics = {k: (v + recent[k]) / 2 for k, v in metrics.items()}
         self.updates += 1
