@@ -93,3 +93,39 @@ def test_peg_search_scores_candidates_in_the_originals_box(debug_cfg, maze, agen
     assert len(scored) == debug_cfg.planner.samples * debug_cfg.planner.iterations
     assert scored.min() == 0.0 and scored.max() <= 10.0
     assert (scored == 0.0).mean() > 0.1
+
+
+def test_peg_searches_on_the_scheduled_picks_only(debug_cfg, maze, agent, context, monkeypatch):
+    """A search (`iterations` fitness evaluations) on picks 0, k, 2k, ... with k =
+    `research_every`, none in between, and the schedule continues across a checkpoint."""
+    from peg.goals import planner
+
+    evaluations = []
+    real = planner.peg_fitness
+
+    def counting(*args, **kwargs):
+        evaluations[-1] += 1
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(planner, "peg_fitness", counting)
+    obs, _ = maze.reset(seed=0)
+    latent = agent.observe(agent.initial(1), obs["state"][None], np.ones(1, bool))
+    every, iterations = debug_cfg.planner.research_every, debug_cfg.planner.iterations
+    assert every == 3
+
+    def picks(picker, first, n):
+        goals = []
+        for i in range(first, first + n):
+            evaluations.append(0)
+            goals.append(picker.pick(context(None, i, agent, latent)))
+        return goals
+
+    picker = make_picker("peg", debug_cfg, maze)
+    goals = picks(picker, 0, 7)
+    assert evaluations == [iterations if i % every == 0 else 0 for i in range(7)]
+    assert len({g.tobytes() for g in goals}) == 7  # drawn anew from the Gaussian between
+    resumed = make_picker("peg", debug_cfg, maze)
+    resumed.load_state_dict(picker.state_dict())
+    evaluations.clear()
+    picks(resumed, 7, 3)
+    assert evaluations == [0, 0, iterations]  # picks 7, 8, 9
