@@ -94,6 +94,38 @@ def test_hand_over_tests_d_on_the_observation_reached(agent):
     assert len(calls) == first  # no D test once every env has handed over
 
 
+def _constant_d(agent, value: float) -> None:
+    """Make D output `value` (normalised by the horizon) for every pair."""
+    last = agent.achiever.distance.net[-1]
+    with torch.no_grad():
+        last.weight.zero_()
+        last.bias.fill_(value)
+
+
+def test_goal_distance_is_d_in_env_steps(agent, debug_cfg):
+    """The real `Agent.goal_distance` is D's output times the imagination horizon: D learns
+    (j - i) / horizon, the hand-over threshold is in env steps."""
+    horizon = debug_cfg.behavior.horizon
+    embed = agent.encode_goal(np.array([[1.0, 2.0], [8.0, 3.0]], np.float32))
+    goal = agent.encode_goal(np.repeat(GOAL[None], 2, 0))
+    raw = agent.achiever.distance(embed, goal)
+    torch.testing.assert_close(agent.goal_distance(embed, goal), raw * horizon)
+    _constant_d(agent, 0.6)
+    torch.testing.assert_close(agent.goal_distance(embed, goal), torch.full((2,), 0.6 * horizon))
+
+
+def test_hand_over_threshold_is_in_env_steps_end_to_end(agent, debug_cfg):
+    """With the real `goal_distance` and D constant at 0.6 (0.6 x horizon = 3 env steps): a
+    threshold of 2 steps keeps the achiever for T_G + 1 steps, one of 4 steps hands over after
+    the first."""
+    assert debug_cfg.behavior.horizon == 5
+    _constant_d(agent, 0.6)
+    for threshold, achiever_steps in ((2.0, 26), (4.0, 1)):
+        for ep in _run(agent, goal_steps=25, threshold=threshold):
+            assert ep["achiever"][1 : 1 + achiever_steps].all(), threshold
+            assert not ep["achiever"][1 + achiever_steps :].any(), threshold
+
+
 def test_the_achiever_always_takes_the_first_step(agent):
     """Even a goal D already calls reached (or T_G = 0) lets the achiever act once."""
     for threshold, goal_steps in ((np.inf, 25), (5.0, 0)):
