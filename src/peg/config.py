@@ -8,6 +8,7 @@ values for that environment), then the budget presets named by ``--preset`` (``d
 from __future__ import annotations
 
 import dataclasses
+import math
 import types
 import typing
 from dataclasses import dataclass, field
@@ -531,8 +532,21 @@ def picker_and_schedule(cfg: Config) -> tuple[str, str]:
     return cfg.picker or picker, cfg.schedule or schedule
 
 
+def _check_finite(section: Any, prefix: str = "") -> None:
+    """Every float field, and every value of a float tuple, must be a finite number."""
+    for f in dataclasses.fields(section):
+        value, name = getattr(section, f.name), prefix + f.name
+        if dataclasses.is_dataclass(value):
+            _check_finite(value, f"{name}.")
+            continue
+        values = value if isinstance(value, tuple) else (value,)
+        if any(isinstance(v, float) and not math.isfinite(v) for v in values):
+            raise ConfigError(f"{name} must be a finite number, got {value}")
+
+
 def validate(cfg: Config) -> None:
     """Reject values no run can use, with one line naming the value and what is allowed."""
+    _check_finite(cfg)
     positive = {
         "steps": cfg.steps,
         "envs": cfg.envs,
@@ -587,7 +601,9 @@ def validate(cfg: Config) -> None:
         "behavior.layers": cfg.behavior.layers,
         "behavior.imagine_starts": cfg.behavior.imagine_starts,
         "behavior.td_negative_factor": cfg.behavior.td_negative_factor,
+        "behavior.actor_entropy": cfg.behavior.actor_entropy,
         "go_explore.goal_steps": cfg.go_explore.goal_steps,
+        "go_explore.subgoal_threshold": cfg.go_explore.subgoal_threshold,
         "planner.last_returns": cfg.planner.last_returns,
     }.items():
         if value < 0:
