@@ -288,6 +288,29 @@ def test_files_written_atomically_and_never_deleted(tmp_path):
         assert f["goal"].shape == (D,)
 
 
+def test_episode_is_complete_in_its_temp_file_before_the_rename(tmp_path, monkeypatch):
+    """At the episode-write fault point (written and synced, not yet renamed) the episode is
+    whole in `<name>.tmp` and its final name does not exist; after `add` only the final is."""
+    from peg import faults
+
+    seen = []
+
+    def at_point(name: str) -> None:
+        assert name == "episode-write"
+        final = tmp_path / "ep-00000001-6.npz"
+        temp = tmp_path / "ep-00000001-6.npz.tmp"
+        seen.append((final.exists(), temp.exists()))
+        with np.load(temp) as f:
+            np.testing.assert_array_equal(f["state"], state_episode(6, tag=1)["state"])
+
+    r = Replay(capacity_steps=100, directory=tmp_path)
+    r.add(state_episode(5, tag=0))
+    monkeypatch.setattr(faults, "point", at_point)
+    r.add(state_episode(6, tag=1))
+    assert seen == [(False, True)]
+    assert _files(tmp_path) == ["ep-00000000-5.npz", "ep-00000001-6.npz"]
+
+
 def _assert_same_contents(a: Replay, b: Replay) -> None:
     ea, eb = list(a.episodes()), list(b.episodes())
     assert len(ea) == len(eb)
