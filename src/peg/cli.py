@@ -21,7 +21,8 @@ commands:
   bench   benchmarks: peg bench update [--json] [--repeats N] [train options]
   figures draw a run's figures into DIR/figures: peg figures --logdir DIR
   sweep   run a sweep file's trials on Ray Tune: peg sweep SPEC.yaml; rerun to resume
-  report  an HTML report of run or sweep directories: peg report DIR... [--out DIR]
+  report  an HTML report of run or sweep directories: peg report DIR... [--out DIR];
+          the results index and reproduction figure: --index DIR, --reproduction CSV
 
 `peg COMMAND --help` lists a command's options."""
 
@@ -255,7 +256,7 @@ def cmd_report(args: Sequence[str]) -> int:
         "directories: success curves over seeds, final-success table with the published "
         "numbers, per-run figures, a sweep's trials. Works while runs are going.",
     )
-    parser.add_argument("dirs", nargs="+", type=Path, help="run or sweep directories")
+    parser.add_argument("dirs", nargs="*", type=Path, help="run or sweep directories")
     parser.add_argument(
         "--out", type=Path, default=None, help="output directory (default: DIR/report for one DIR)"
     )
@@ -264,7 +265,45 @@ def cmd_report(args: Sequence[str]) -> int:
         action="store_true",
         help="draw the missing per-run figures first (as peg figures does)",
     )
+    parser.add_argument(
+        "--reproduction",
+        type=Path,
+        default=None,
+        help="a reproduction table (CSV): draw OUT/reproduction_ENV.png, ours against the paper",
+    )
+    parser.add_argument(
+        "--index",
+        type=Path,
+        default=None,
+        help="a results folder: regenerate the table of its README.md from its reproduction.csv "
+        "and raw/ runs",
+    )
+    parser.add_argument(
+        "--readme", type=Path, default=None, help="with --index: this README's table as well"
+    )
     ns = parser.parse_args(list(args))
+    if ns.out is not None:
+        from peg.run.rundir import check_writable
+
+        check_writable(ns.out, "--out")
+    if ns.readme is not None and ns.index is None:
+        raise PegError("--readme needs --index RESULTS_DIR")
+    if ns.index is not None:
+        from peg.report.index import write_index
+
+        for page in write_index(ns.index, ns.readme):
+            print(page)
+    if ns.reproduction is not None:
+        if ns.out is None:
+            raise PegError("--reproduction needs --out DIR")
+        from peg.report.reproduction import plot_reproduction, read_rows
+
+        for path in plot_reproduction(read_rows(ns.reproduction), ns.out):
+            print(path)
+    if not ns.dirs:
+        if ns.index is None and ns.reproduction is None:
+            raise PegError("peg report needs run directories, --index or --reproduction")
+        return 0
     if ns.out is None and len(ns.dirs) > 1:
         raise PegError("several directories need --out DIR")
     from peg.report.build import make_report

@@ -36,6 +36,13 @@ def flatten(data: dict[str, Any], prefix: str = "") -> dict[str, Any]:
     return out
 
 
+def method_label(config: dict[str, Any]) -> str:
+    """A flat config's method, with an overridden picker or schedule in parentheses."""
+    method = str(config["method"])
+    extra = [str(config[k]) for k in ("picker", "schedule") if config.get(k)]
+    return f"{method} ({', '.join(extra)})" if extra else method
+
+
 @dataclass
 class Run:
     """One run directory and what the report reads from it."""
@@ -59,9 +66,7 @@ class Run:
     @property
     def method(self) -> str:
         """The method, with an overridden picker or schedule in parentheses."""
-        method = str(self.config["method"])
-        extra = [str(self.config[k]) for k in ("picker", "schedule") if self.config.get(k)]
-        return f"{method} ({', '.join(extra)})" if extra else method
+        return method_label(self.config)
 
     @property
     def final(self) -> tuple[int, float] | None:

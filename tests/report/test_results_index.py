@@ -1,0 +1,159 @@
+"""The results index (docs/results/README.md) and the reproduction table: the committed tables
+are what the generator makes of the committed data, and a measured row lands in both."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from peg.cli import main
+from peg.report import index
+from peg.report.published import PUBLISHED
+from peg.report.reproduction import COLUMNS, paper_at, paper_final, read_rows
+
+ROOT = Path(__file__).resolve().parents[2]
+RESULTS = ROOT / "docs" / "results"
+
+
+def _copy_results(tmp: Path) -> tuple[Path, Path]:
+    """A copy of the results folder's data and pages and of the README, in `tmp`."""
+    results = tmp / "docs" / "results"
+    results.mkdir(parents=True)
+    for name in ("README.md", "reproduction.csv", *(p.name for p in RESULTS.glob("*.md"))):
+        shutil.copyfile(RESULTS / name, results / name)
+    shutil.copytree(RESULTS / "raw", results / "raw")
+    shutil.copyfile(ROOT / "README.md", tmp / "README.md")
+    return results, tmp / "README.md"
+
+
+def _peg(*args: str, cwd: Path) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "peg.cli", *args],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env={**os.environ, "PYTHONWARNINGS": "ignore"},
+    )
+
+
+def test_committed_index_and_readme_tables_are_regenerated_exactly(tmp_path):
+    results, readme = _copy_results(tmp_path)
+    for page in (results / "README.md", readme):  # a stale table is overwritten, not kept
+        text = page.read_text()
+        begin = index.BEGIN.format(command=index.COMMAND)
+        head, rest = text.split(begin, 1)
+        page.write_text(f"{head}{begin}\n| stale |\n{index.END}{rest.split(index.END, 1)[1]}")
+    done = _peg("report", "--index", "docs/results", "--readme", "README.md", cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert (results / "README.md").read_text() == (RESULTS / "README.md").read_text(), (
+        f"docs/results/README.md is stale: run `{index.COMMAND}`"
+    )
+    assert readme.read_text() == (ROOT / "README.md").read_text(), (
+        f"README.md's results table is stale: run `{index.COMMAND}`"
+    )
+
+
+def test_paper_rows_match_the_published_finals():
+    rows = read_rows(RESULTS / "reproduction.csv")
+    assert all(r["episodes_per_goal"] == "1" for r in rows if r["source"] == "paper")
+    step, finals = PUBLISHED["pointmaze"]
+    for method in ("peg", "mega", "p2e"):
+        assert paper_final(rows, "pointmaze", method) == (step, finals[method])
+
+
+def test_paper_curve_between_and_before_its_points():
+    rows = read_rows(RESULTS / "reproduction.csv")
+    assert paper_at(rows, "pointmaze", "peg", 15_000) == 0.0  # before 5e4, whose value is 0
+    assert paper_at(rows, "pointmaze", "peg", 225_000) == pytest.approx(0.12)
+    assert paper_at(rows, "pointmaze", "peg", 400_000) == pytest.approx(0.96)
+    assert paper_at(rows, "pointmaze", "p2e", 100_000) is None  # its first point is 0.23
+    assert paper_at(rows, "pointmaze", "peg", 700_000) is None
+    assert paper_at(rows, "walker", "peg", 100_000) is None
+
+
+@pytest.mark.parametrize(
+    ("ours", "then", "final", "words"),
+    [
+        (0.99, 0.40, 1.00, "reproduced"),
+        (0.24, 0.00, 1.00, "ahead of the published curve at equal steps"),
+        (0.01, 0.00, 1.00, "level with the published curve, both near 0 at this budget"),
+        (0.41, 0.40, 1.00, "on the published curve at equal steps"),
+        (0.10, 0.40, 1.00, "behind the published curve at equal steps; see the diagnosis"),
+        (0.00, None, 0.24, "not reached; no published point at this budget"),
+        (0.00, None, None, "no published number"),
+        (None, 0.0, 1.00, "no evaluation yet"),
+    ],
+)
+def test_status_words(ours, then, final, words):
+    assert index.status(ours, then, final) == words
+
+
+def test_bad_reproduction_tables_and_missing_blocks_are_one_line_errors(tmp_path, capsys):
+    bad = tmp_path / "bad.csv"
+    bad.write_text("env,method\npointmaze,peg\n")
+    wrong = tmp_path / "wrong.csv"
+    wrong.write_text(",".join(COLUMNS) + "\npointmaze,peg,0,many,0.5,5,peg,,\n")
+    (tmp_path / "README.md").write_text("no block\n")
+    cases = [
+        (["--reproduction", str(bad), "--out", str(tmp_path)], "header is ['env', 'method']"),
+        (["--reproduction", str(wrong), "--out", str(tmp_path)], "wrong.csv:2: env_steps"),
+        (["--reproduction", str(tmp_path / "none.csv"), "--out", str(tmp_path)], "not a file"),
+        (["--reproduction", str(bad)], "--reproduction needs --out DIR"),
+        (["--index", str(tmp_path)], "has no generated results block"),
+        (["--readme", "README.md"], "--readme needs --index RESULTS_DIR"),
+        ([], "needs run directories, --index or --reproduction"),
+    ]
+    for args, message in cases:
+        assert main(["report", *args]) == 2
+        err = capsys.readouterr().err.strip()
+        assert message in err and len(err.splitlines()) == 1, err
+
+
+@pytest.mark.slow
+def test_a_measured_row_of_a_debug_run_lands_in_the_table_index_and_figure(tmp_path):
+    run = tmp_path / "run"
+    done = _peg(
+        "train", "--preset", "debug", "--steps", "300", "--logdir", str(run), "--no-progress",
+        cwd=tmp_path,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    results, _ = _copy_results(tmp_path)
+    table = results / "reproduction.csv"
+    before = table.read_text()
+    row_cmd = [sys.executable, str(ROOT / "benchmarks" / "reproduction_row.py"), str(run)]
+    added = subprocess.run(
+        [*row_cmd, "--episodes", "2", "--csv", str(table)], capture_output=True, text=True
+    )
+    assert added.returncode == 0, added.stderr
+    assert table.read_text().startswith(before)  # appended, nothing rewritten
+    row = list(csv.DictReader(table.open()))[-1]
+    assert row == json.loads(added.stdout)
+    assert (row["env"], row["method"], row["seed"], row["source"]) == (
+        "pointmaze",
+        "peg",
+        "0",
+        "peg",
+    )
+    assert (row["env_steps"], row["episodes_per_goal"]) == ("300", "2")
+    assert 0.0 <= float(row["success_mean"]) <= 1.0
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True)
+    assert row["commit"] == commit.stdout.decode().strip() and row["machine"]
+    bad = subprocess.run([*row_cmd, "--episodes", "0"], capture_output=True, text=True)
+    assert bad.returncode == 2 and "--episodes must be a positive integer" in bad.stderr
+
+    done = _peg("report", "--index", "docs/results", "--reproduction", str(table), "--out",
+                "fig", cwd=tmp_path)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    lines = (results / "README.md").read_text().splitlines()
+    ours = [ln for ln in lines if f"| {row['commit']}, reproduction.csv |" in ln]
+    assert len(ours) == 1 and "| 300 |" in ours[0] and "(2 ep., 300)" in ours[0], ours
+    assert "level with the published curve" in ours[0] or "ahead of" in ours[0]
+    assert (tmp_path / "fig" / "reproduction_pointmaze.png").stat().st_size > 5_000
