@@ -41,6 +41,7 @@ def _pre_parse(args: Sequence[str]) -> argparse.Namespace:
     pre.add_argument("--preset", nargs="+", default=["cpu"])
     pre.add_argument("--method", default="peg")
     pre.add_argument("--logdir", default=None)
+    pre.add_argument("--pointmaze.layout", dest="layout", default=None)
     known, _ = pre.parse_known_args(list(args))
     return known
 
@@ -52,7 +53,7 @@ def parse_train_config(args: Sequence[str]):
     from peg import config as config_lib
 
     known = _pre_parse(args)
-    default = config_lib.base_config(known.env, tuple(known.preset))
+    default = config_lib.base_config(known.env, tuple(known.preset), known.layout)
     default.method = known.method
     default.logdir = known.logdir or f"runs/{known.env}-{known.method}"
     if "-h" in args or "--help" in args:

@@ -192,6 +192,39 @@ class ReplaySearchConfig:
 
 
 @dataclass
+class PointMazeConfig:
+    """Point Maze (``pointmaze``, ``pointmaze-pixel``)."""
+
+    layout: str | None = None
+    """Maze layout file in the ASCII format of the shipped one (peg/data/pointmaze_layout.txt),
+    any rectangular size: ``S`` the start cell, ``G`` the evaluation goal cells (without any, the
+    cells farthest from the start). None: the shipped 10x10 maze."""
+
+
+@dataclass
+class GymConfig:
+    """A gymnasium goal env (``--env gym:ID``), adapted by peg.envs.gym_adapter."""
+
+    kwargs: tuple[str, ...] = ()
+    """Extra ``gymnasium.make`` arguments as key=value (values read as YAML: 1, 0.5, true, a)."""
+    eval_goals: int = 10
+    """Evaluation goals: this many draws of the env's own goal distribution, fixed by the seed
+    and written into the run's config.yaml (eval_goal_values)."""
+    eval_goal_values: tuple[float, ...] | None = None
+    """The evaluation goals, flattened (set when the run starts; None: draw them)."""
+    goal_low: tuple[float, ...] | None = None
+    """Goal-space bounds: the achieved_goal space's where finite, else measured by a
+    random-action probe when the run starts (None: find them)."""
+    goal_high: tuple[float, ...] | None = None
+    """Upper goal-space bounds (as goal_low)."""
+    state_low: tuple[float, ...] | None = None
+    """Bounds of the agent's state vector (achieved_goal, then observation): the spaces' where
+    finite, else measured (None: find them)."""
+    state_high: tuple[float, ...] | None = None
+    """Upper state bounds (as state_low)."""
+
+
+@dataclass
 class Config:
     """Everything a run needs. Every field is settable from the command line."""
 
@@ -259,6 +292,8 @@ class Config:
     novelty: NoveltyConfig = field(default_factory=NoveltyConfig)
     density: DensityConfig = field(default_factory=DensityConfig)
     replay_search: ReplaySearchConfig = field(default_factory=ReplaySearchConfig)
+    pointmaze: PointMazeConfig = field(default_factory=PointMazeConfig)
+    gym: GymConfig = field(default_factory=GymConfig)
 
 
 # Fields that may differ between the saved config and a resumed run without --force-config.
@@ -414,6 +449,8 @@ ENV_PRESETS["stack3-pixel"] = {
     "replay_capacity": 1_000_000,
 }
 
+POINTMAZE_ENVS = ("pointmaze", "pointmaze-pixel")
+
 # Budget-preset fields that size the conv networks. They apply to image environments only: a
 # state environment keeps their defaults, so pixel sizes in a preset never change a state run's
 # config (nor its resume check).
@@ -499,15 +536,33 @@ def _set_field(cfg: Any, dotted: str, value: Any) -> None:
     setattr(target, name, value)
 
 
-def base_config(env: str, presets: tuple[str, ...]) -> Config:
-    """Defaults, then the environment preset, then the budget presets in order."""
-    from peg.envs.registry import env_info, env_names
+def pointmaze_layout_preset(layout: str | None) -> dict[str, Any]:
+    """The Point Maze preset's planner values for a layout file: the initial Gaussian at the
+    start cell with std 0.4 per cell of the larger side, the search box from (0, 0) to (width,
+    height). For the shipped layout these are the preset's own values (the original's)."""
+    from peg.envs.pointmaze import load_layout
 
-    if env not in env_names():
-        raise UnknownNameError(f"unknown env {env!r}; valid choices: {', '.join(env_names())}")
+    maze = load_layout(layout)
+    return {
+        "planner.init_mean": tuple(float(c) for c in maze.start_cell),
+        "planner.init_std": 0.4 * max(maze.width, maze.height),
+        "planner.search_low": (0.0, 0.0),
+        "planner.search_high": (float(maze.width), float(maze.height)),
+    }
+
+
+def base_config(env: str, presets: tuple[str, ...], layout: str | None = None) -> Config:
+    """Defaults, then the environment preset (for Point Maze with a `layout` file, its planner
+    values follow the layout), then the budget presets in order."""
+    from peg.envs.registry import env_info
+
     images = env_info(env).obs_kind == "image"
     cfg = Config(env=env, preset=tuple(presets))
-    for key, value in ENV_PRESETS.get(env, {}).items():
+    preset = dict(ENV_PRESETS.get(env, {}))
+    if layout is not None and env in POINTMAZE_ENVS:
+        preset.update(pointmaze_layout_preset(layout))
+        cfg.pointmaze.layout = layout
+    for key, value in preset.items():
         _set_field(cfg, key, value)
     for name in presets:
         if name not in BUDGET_PRESETS:
@@ -652,6 +707,22 @@ def validate(cfg: Config) -> None:
             f"novelty.buffer_size ({cfg.novelty.buffer_size})"
         )
     _check_picker_fits_env(cfg)
+    _check_env_sections(cfg)
+
+
+def _check_env_sections(cfg: Config) -> None:
+    """The pointmaze and gym sections apply to their own envs only."""
+    if cfg.pointmaze.layout is not None and cfg.env not in POINTMAZE_ENVS:
+        raise ConfigError(
+            f"pointmaze.layout applies to {', '.join(POINTMAZE_ENVS)} only, not {cfg.env!r}"
+        )
+    if cfg.gym.kwargs and not cfg.env.startswith("gym:"):
+        raise ConfigError(f"gym.kwargs applies to gym:ID envs only, not {cfg.env!r}")
+    if cfg.gym.eval_goals <= 0:
+        raise ConfigError(f"gym.eval_goals must be a positive integer, got {cfg.gym.eval_goals}")
+    for item in cfg.gym.kwargs:
+        if "=" not in item or not item.split("=", 1)[0]:
+            raise ConfigError(f"gym.kwargs entry {item!r} is not key=value")
 
 
 def _check_picker_fits_env(cfg: Config) -> None:

@@ -29,3 +29,7 @@ class NumericalFaultError(PegError):
 
 class WriteError(RunDirError):
     """A file of the run directory could not be written (disk full, quota, read-only)."""
+
+
+class GoalError(PegError, ValueError):
+    """A goal an environment cannot take (outside its goal bounds, or where no agent can be)."""

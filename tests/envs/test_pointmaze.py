@@ -29,6 +29,7 @@ from peg.envs.pointmaze import (
     pixel_coordinates,
 )
 from peg.envs.registry import make_env
+from peg.errors import GoalError
 
 LAYOUT = load_layout()
 CORE = PointMazeCore()
@@ -561,8 +562,8 @@ def test_reset_goals() -> None:
     assert goals == {tuple(g) for g in EVAL_GOALS}
     obs, _ = env.reset(seed=3, options={"goal": [4.2, 5.5]})
     np.testing.assert_array_equal(obs["goal"], np.float32([4.2, 5.5]))
-    obs, _ = env.reset(options={"goal": [12.0, -3.0]})
-    np.testing.assert_array_equal(obs["goal"], [9.5, -0.5])
+    with pytest.raises(GoalError, match=r"outside the goal bounds in dimension 0: 12.0 not in"):
+        env.reset(options={"goal": [12.0, -3.0]})  # no longer clipped onto the outer wall
     # the start does not depend on whether a goal was given
     a, _ = env.reset(seed=7)
     b, _ = env.reset(seed=7, options={"goal": [1.0, 1.0]})

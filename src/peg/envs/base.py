@@ -6,6 +6,9 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from gymnasium.error import ResetNeeded
+
+from peg.errors import GoalError
 
 STATE_IMAGE_SIZE = 256
 """Default side in pixels of `GoalEnv.render_state` images (figures, GIFs)."""
@@ -130,8 +133,10 @@ class GoalEnv(gym.Env):
         and count the step; reward 1 on success, never terminated, truncated after
         `episode_length` steps.
 
-        Subclasses using it keep `_steps` and `state`, and may override `_info(state)` and
-        `_observation(state)`."""
+        Subclasses using it keep `_steps` (None until the first reset, when `step` raises
+        `ResetNeeded`) and `state`, and may override `_info(state)` and `_observation(state)`."""
+        if self._steps is None:
+            raise ResetNeeded(f"{type(self).__name__}: call reset() before step()")
         action = np.asarray(action, dtype=np.float64)
         shape = self.action_space.shape
         if action.shape != shape:
@@ -173,6 +178,20 @@ class GoalEnv(gym.Env):
         return goal
 
     def checked_goal(self, goal: np.ndarray) -> np.ndarray:
-        """A goal-space vector validated for shape and finiteness, clipped to the goal bounds."""
+        """A goal-space vector validated for shape and finiteness and to lie within the goal
+        bounds (`GoalError` otherwise; pickers clip their goals to them)."""
         goal = self._goal_space_vector(goal, "goal", np.float32)
-        return np.clip(goal, self.goal_low, self.goal_high).astype(np.float32)
+        outside = (goal < self.goal_low) | (goal > self.goal_high)
+        if outside.any():
+            i = int(np.flatnonzero(outside)[0])
+            raise GoalError(
+                f"goal {goal.tolist()} is outside the goal bounds in dimension {i}: "
+                f"{goal[i]} not in [{self.goal_low[i]}, {self.goal_high[i]}]"
+            )
+        return goal
+
+    def feasible_goal(self, goal: np.ndarray) -> np.ndarray:
+        """A picked goal (clipped to the goal bounds) made acceptable to `set_goal`: unchanged
+        here; envs with unreachable parts of the goal box (a Point Maze layout with walled-off
+        cells) move it to a reachable place."""
+        return np.asarray(goal, dtype=np.float32)

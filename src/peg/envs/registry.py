@@ -14,6 +14,7 @@ from typing import Any, Literal
 from gymnasium.envs.registration import EnvSpec
 
 from peg.envs.base import GoalEnv
+from peg.envs.gym_adapter import PREFIX as GYM_PREFIX
 from peg.errors import MissingExtraError, UnknownNameError
 
 
@@ -130,12 +131,35 @@ def env_names() -> list[str]:
 
 
 def env_info(name: str) -> EnvInfo:
-    """The `EnvInfo` of ``name``; raises `UnknownNameError` for an unregistered name."""
+    """The `EnvInfo` of ``name`` (for ``gym:ID``, from its gymnasium registration); raises
+    `UnknownNameError` for an unregistered name."""
+    if name.startswith(GYM_PREFIX):
+        return _gym_info(name)
     try:
         return ENV_SPECS[name]
     except KeyError:
         choices = ", ".join(env_names())
-        raise UnknownNameError(f"unknown env {name!r}; valid choices: {choices}") from None
+        raise UnknownNameError(
+            f"unknown env {name!r}; valid choices: {choices}, or gym:ID for a gymnasium goal env"
+        ) from None
+
+
+def _gym_info(name: str) -> EnvInfo:
+    from peg.envs import gym_adapter
+
+    spec = gym_adapter.gym_spec(name)
+    entry = spec.entry_point if isinstance(spec.entry_point, str) else ""
+    return EnvInfo(
+        name=name,
+        obs_kind="state",
+        episode_length=gym_adapter.episode_length(name),
+        num_eval_goals=10,
+        description=f"gymnasium goal env {spec.id}, adapted (peg.envs.gym_adapter)",
+        extra="robotics" if entry.startswith("gymnasium_robotics") else None,
+        entry_point="peg.envs.gym_adapter:GymGoalEnv",
+        action_space="the env's, scaled to [-1, 1]",
+        kwargs={"env_id": spec.id},
+    )
 
 
 def make_env(name: str, **kwargs: Any) -> GoalEnv:

@@ -466,15 +466,15 @@ def make_figures(
     `episode`: the replay episode of the open-loop figure (a file index, or -k: the k-th
     newest). `goal`: the evaluation goal of the GIF. Nothing else in the directory is
     written."""
-    from peg.envs.registry import make_env
     from peg.errors import RunDirError
+    from peg.run.env_config import make_run_env
     from peg.run.evaluate import load_run
 
     logdir = Path(logdir)
     cfg, agent, state = load_run(logdir)
     torch.manual_seed(seed)
     out = logdir / "figures"
-    env = make_env(cfg.env)
+    env = make_run_env(cfg)
     goals = env.eval_goals()
     if not 0 <= goal < len(goals):
         raise RunDirError(f"goal must be in 0..{len(goals) - 1}, got {goal}")
@@ -484,7 +484,7 @@ def make_figures(
     if ep is None:
         raise RunDirError(f"{str(replay_dir)!r} has no readable episode {episode}")
     written["open_loop"] = str(open_loop_figure(agent, env, ep, out / "open_loop.png", context))
-    envs = [env] + [make_env(cfg.env) for _ in range(len(goals) - 1)]
+    envs = [env] + [make_run_env(cfg) for _ in range(len(goals) - 1)]
     episodes = goal_episodes(envs, agent, goals, np.random.default_rng(seed))
     written["final_states"] = str(
         final_states_figure(env, goals, episodes, out / "final_states.png")

@@ -69,9 +69,10 @@ def rollout(
     for i, env in enumerate(envs):
         lat = latent.map(lambda x, i=i: x[i : i + 1]) if agent is not None else None
         goal = as_goal(choose_goal(i, lat, first[i][1]["state"]))
-        o, info = env.set_goal(goal.vector, goal.observation)
+        vector = env.feasible_goal(goal.vector)
+        o, info = env.set_goal(vector, goal.observation)
         obs[i] = o
-        goals.append(np.asarray(goal.vector, np.float32))
+        goals.append(vector)
         infos.append(info)
     steps: list[dict[str, list]] = [
         {

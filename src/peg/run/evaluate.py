@@ -13,6 +13,7 @@ from peg.agent import Agent, obs_spec
 from peg.config import Config
 from peg.envs.base import GoalEnv
 from peg.run.driver import rollout
+from peg.run.env_config import make_run_env
 from peg.run.schedules import EpisodePlan
 
 ACHIEVER_ONLY = EpisodePlan(achiever_first=True, hand_over=False)
@@ -68,7 +69,6 @@ def load_run(logdir: Path, precision: str | None = None) -> tuple[Config, Agent,
     Reads the directory only (a damaged checkpoint is renamed to ``*.corrupt`` by the
     checkpointer, as on resume)."""
     from peg.device import pick_device, resolve_precision
-    from peg.envs.registry import make_env
     from peg.errors import RunDirError
     from peg.run.checkpoint import Checkpointer
     from peg.run.rundir import load_saved_config
@@ -77,7 +77,7 @@ def load_run(logdir: Path, precision: str | None = None) -> tuple[Config, Agent,
     if cfg is None:
         raise RunDirError(f"{str(logdir)!r} is not a run directory (no config.yaml)")
     device = pick_device(cfg.device)
-    spec = obs_spec(make_env(cfg.env))
+    spec = obs_spec(make_run_env(cfg))
     agent = Agent(spec, cfg, device, resolve_precision(precision or cfg.precision, device))
     state = Checkpointer(Path(logdir) / "checkpoints").load_latest(map_location=device)
     if state is None:
@@ -93,11 +93,9 @@ def evaluate_run(
 
     `seed` fixes the episodes' starts and the latent's samples (the posterior is sampled while
     acting), so the same call gives the same result; `precision` overrides the run's."""
-    from peg.envs.registry import make_env
-
     cfg, agent, state = load_run(logdir, precision)
     torch.manual_seed(seed)
-    envs = [make_env(cfg.env) for _ in range(len(make_env(cfg.env).eval_goals()))]
+    envs = [make_run_env(cfg) for _ in range(len(make_run_env(cfg).eval_goals()))]
     result = evaluate(envs, agent, episodes or cfg.eval_episodes, np.random.default_rng(seed))
     return {
         **result,

@@ -16,13 +16,13 @@ from peg import faults
 from peg.agent import Agent, obs_spec
 from peg.config import Config
 from peg.device import pick_device, resolve_precision
-from peg.envs.registry import make_env
 from peg.errors import ConfigError, NumericalFaultError, RunDirError, WriteError
 from peg.goals.base import Goal, GoalPicker, PickContext
 from peg.goals.registry import make_picker
 from peg.replay import Replay
 from peg.run.checkpoint import Checkpointer
 from peg.run.driver import HandOver, rollout
+from peg.run.env_config import make_run_env, resolve_env
 from peg.run.evaluate import evaluate
 from peg.run.logger import Logger
 from peg.run.progress import Progress
@@ -64,7 +64,8 @@ class Trainer:
         # Everything that can reject the config by name comes before the run directory is touched.
         self.device = pick_device(cfg.device)
         self.precision = resolve_precision(cfg.precision, self.device)
-        self.envs = [make_env(cfg.env) for _ in range(cfg.envs)]
+        resolve_env(cfg, self.logdir)
+        self.envs = [make_run_env(cfg) for _ in range(cfg.envs)]
         probe = self.envs[0]
         picker_name, schedule_name = config_lib.picker_and_schedule(cfg)
         self.picker: GoalPicker = make_picker(picker_name, cfg, probe)
@@ -74,7 +75,7 @@ class Trainer:
         # resume that fails (e.g. --force-config with other model sizes) leaves it as it was.
         check_run_dir(self.logdir, cfg)
         seed_everything(cfg.seed)
-        self.eval_envs = [make_env(cfg.env) for _ in range(len(probe.eval_goals()))]
+        self.eval_envs = [make_run_env(cfg) for _ in range(len(probe.eval_goals()))]
         self.key = probe.obs_key
         self.agent = Agent(obs_spec(probe), cfg, self.device, self.precision)
         self.replay = Replay(cfg.replay_capacity, self.logdir / "replay", seed=cfg.seed)
