@@ -17,6 +17,28 @@ from peg.config import base_config
 from peg.envs.registry import make_env
 
 
+def pytest_addoption(parser: pytest.Parser) -> None:
+    parser.addoption(
+        "--device",
+        default="cpu",
+        choices=("cpu", "cuda"),
+        help="device of the tests marked `device` (the others run on the CPU)",
+    )
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    if config.getoption("--device") == "cuda" and not torch.cuda.is_available():
+        raise pytest.UsageError("--device cuda: no CUDA device is available")
+
+
+@pytest.fixture
+def device(request: pytest.FixtureRequest) -> torch.device:
+    """The --device option in a test marked `device`, else the CPU."""
+    if request.node.get_closest_marker("device") is None:
+        return torch.device("cpu")
+    return torch.device(request.config.getoption("--device"))
+
+
 @pytest.fixture
 def debug_cfg():
     cfg = base_config("pointmaze", ("debug",))
@@ -30,19 +52,23 @@ def maze():
 
 
 @pytest.fixture
-def agent(debug_cfg, maze):
+def agent(debug_cfg, maze, device):
     torch.manual_seed(0)
-    return Agent(obs_spec(maze), debug_cfg, torch.device("cpu"), "fp32")
+    return Agent(obs_spec(maze), debug_cfg, device, "fp32")
 
 
 @pytest.fixture
-def batch(debug_cfg):
+def batch(debug_cfg, device):
     rng = np.random.default_rng(0)
     b, t = debug_cfg.batch, debug_cfg.seq_len
     is_first = np.zeros((b, t), bool)
     is_first[:, 0] = True
     return {
-        "obs": torch.as_tensor(rng.uniform(-0.5, 9.5, (b, t, 2)), dtype=torch.float32),
-        "action": torch.as_tensor(rng.uniform(-1, 1, (b, t, 2)), dtype=torch.float32),
-        "is_first": torch.as_tensor(is_first),
+        "obs": torch.as_tensor(
+            rng.uniform(-0.5, 9.5, (b, t, 2)), dtype=torch.float32, device=device
+        ),
+        "action": torch.as_tensor(
+            rng.uniform(-1, 1, (b, t, 2)), dtype=torch.float32, device=device
+        ),
+        "is_first": torch.as_tensor(is_first, device=device),
     }

@@ -39,6 +39,7 @@ class HostReads(TorchFunctionMode):
         return func(*args, **(kwargs or {}))
 
 
+@pytest.mark.device
 def test_an_update_reads_the_device_once_for_its_metrics(agent, batch):
     agent.train_step(batch)
     with HostReads() as reads:
@@ -48,10 +49,10 @@ def test_an_update_reads_the_device_once_for_its_metrics(agent, batch):
     assert metrics["wm/skipped"] == 0.0 and metrics["explorer/skipped"] == 0.0
 
 
-def _net_and_data() -> tuple[torch.nn.Module, torch.Tensor]:
+def _net_and_data(device: torch.device) -> tuple[torch.nn.Module, torch.Tensor]:
     torch.manual_seed(0)
     net = torch.nn.Sequential(torch.nn.Linear(4, 8), torch.nn.ELU(), torch.nn.Linear(8, 1))
-    return net, torch.randn(16, 4)
+    return net.to(device), torch.randn(16, 4).to(device)
 
 
 def _state(net: torch.nn.Module, opt: torch.optim.Optimizer) -> list[torch.Tensor]:
@@ -59,9 +60,10 @@ def _state(net: torch.nn.Module, opt: torch.optim.Optimizer) -> list[torch.Tenso
     return [p.detach().clone() for p in net.parameters()] + [t.clone() for t in moments]
 
 
+@pytest.mark.device
 @pytest.mark.parametrize("weight_decay", [0.0, 1e-6])  # Adam, AdamW
-def test_a_non_finite_step_changes_nothing_and_later_steps_match(weight_decay):
-    net, x = _net_and_data()
+def test_a_non_finite_step_changes_nothing_and_later_steps_match(weight_decay, device):
+    net, x = _net_and_data(device)
     ref = copy.deepcopy(net)
     opt = adam(net.parameters(), 1e-2, eps=1e-5, weight_decay=weight_decay)
     ref_opt = adam(ref.parameters(), 1e-2, eps=1e-5, weight_decay=weight_decay)
@@ -79,8 +81,9 @@ def test_a_non_finite_step_changes_nothing_and_later_steps_match(weight_decay):
     assert all(torch.equal(a, b) for a, b in zip(after, want, strict=True))
 
 
-def test_a_state_saved_by_an_unfused_optimiser_loads_fused():
-    net, x = _net_and_data()
+@pytest.mark.device
+def test_a_state_saved_by_an_unfused_optimiser_loads_fused(device):
+    net, x = _net_and_data(device)
     old = torch.optim.Adam(net.parameters(), 1e-2, eps=1e-5)  # as checkpoints were written
     net(x).pow(2).mean().backward()
     old.step()
@@ -92,10 +95,11 @@ def test_a_state_saved_by_an_unfused_optimiser_loads_fused():
     assert float(next(iter(opt.state.values()))["step"]) == 2.0
 
 
-def test_the_slow_critic_schedule_survives_a_checkpoint(agent, batch, debug_cfg):
+@pytest.mark.device
+def test_the_slow_critic_schedule_survives_a_checkpoint(agent, batch, debug_cfg, device):
     for _ in range(3):
         agent.train_step(batch)
-    restored = Agent(agent.spec, debug_cfg, torch.device("cpu"), "fp32")
+    restored = Agent(agent.spec, debug_cfg, device, "fp32")
     restored.load_full_state(agent.full_state())
     for part in ("achiever", "explorer"):
         ac = getattr(restored, part).ac

@@ -10,6 +10,7 @@ from peg.errors import NumericalFaultError
 from peg.run.trainer import Trainer
 
 
+@pytest.mark.device
 def test_nan_batch_skips_world_model_update(agent, batch):
     batch["obs"][0, 3, 0] = float("nan")
     before = {n: p.detach().clone() for n, p in agent.wm.named_parameters()}

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import torch
 
 from peg.envs.registry import make_env
@@ -70,6 +71,7 @@ def _spy_distance(agent):
     return spy, calls
 
 
+@pytest.mark.device
 def test_hand_over_tests_d_on_the_observation_reached(agent):
     """End to end with the real D: the test runs after each step on the encoder embedding of
     the observation it reached (and of the goal); the first D under the threshold hands over."""
@@ -114,6 +116,7 @@ def test_goal_distance_is_d_in_env_steps(agent, debug_cfg):
     torch.testing.assert_close(agent.goal_distance(embed, goal), torch.full((2,), 0.6 * horizon))
 
 
+@pytest.mark.device
 def test_hand_over_threshold_is_in_env_steps_end_to_end(agent, debug_cfg):
     """With the real `goal_distance` and D constant at 0.6 (0.6 x horizon = 3 env steps): a
     threshold of 2 steps keeps the achiever for T_G + 1 steps, one of 4 steps hands over after
@@ -126,6 +129,7 @@ def test_hand_over_threshold_is_in_env_steps_end_to_end(agent, debug_cfg):
             assert not ep["achiever"][1 + achiever_steps :].any(), threshold
 
 
+@pytest.mark.device
 def test_the_achiever_always_takes_the_first_step(agent):
     """Even a goal D already calls reached (or T_G = 0) lets the achiever act once."""
     for threshold, goal_steps in ((np.inf, 25), (5.0, 0)):
@@ -133,6 +137,7 @@ def test_the_achiever_always_takes_the_first_step(agent):
             assert ep["achiever"][1] and not ep["achiever"][2:].any()
 
 
+@pytest.mark.device
 def test_on_step_sees_the_steps_taken_and_new_weights_reach_the_policies(agent):
     """The hook runs after every lockstep step; after it reports new weights, the goals are
     encoded by the new encoder."""
@@ -157,6 +162,7 @@ def test_on_step_sees_the_steps_taken_and_new_weights_reach_the_policies(agent):
         torch.testing.assert_close(goal, (before if t <= 10 else after).expand(2, -1))
 
 
+@pytest.mark.device
 def test_episode_record_layout(agent):
     ep = _run(agent, _far, n=1)[0]
     assert ep["state"].shape == (51, 2) and ep["state"].dtype == np.float32
