@@ -17,6 +17,7 @@ from peg.cli import main
 from peg.report import index
 from peg.report.published import PUBLISHED
 from peg.report.reproduction import COLUMNS, paper_at, paper_final, read_rows
+from peg.run.rundir import REVISION, REVISIONS
 
 ROOT = Path(__file__).resolve().parents[2]
 RESULTS = ROOT / "docs" / "results"
@@ -94,6 +95,36 @@ def test_paper_curve_between_and_before_its_points():
 )
 def test_status_words(ours, then, final, words):
     assert index.status(ours, then, final) == words
+    assert index.status(ours, then, final, REVISION) == words
+    assert index.status(ours, then, final, REVISION - 1) == index.old_code(REVISION - 1)
+
+
+def _set_revision(config: Path, revision: int) -> None:
+    """Make a saved config.yaml name `revision` (replacing the one it names, if any)."""
+    lines = [ln for ln in config.read_text().splitlines() if not ln.startswith("revision:")]
+    config.write_text("\n".join([f"revision: {revision}", *lines]) + "\n")
+
+
+def test_rows_of_older_revisions_are_not_compared_and_say_what_changed(tmp_path):
+    results, _ = _copy_results(tmp_path)
+    # the run holding revision 1's best Point Maze PEG success (0.24 at 33,800), as if current
+    _set_revision(results / "raw" / "pm-cpu-c" / "config.yaml", REVISION)
+    lines = index.render(results).splitlines()
+    old = next(ln for ln in lines if ln.startswith("| `pointmaze` | peg | rev 1 |"))
+    now = next(ln for ln in lines if ln.startswith(f"| `pointmaze` | peg | rev {REVISION} |"))
+    assert "| 0.24 (5 ep., 33,800) | 0.00 |" in now
+    assert "| ahead of the published curve at equal steps |" in now
+    assert f"| {index.old_code(1)} |" in old and "ahead of" not in old
+    assert "old code (revision 1)" in index.old_code(1)
+    for r in range(2, REVISION + 1):  # each change since revision 1, from rundir's one text
+        assert f"- revision {r}: {REVISIONS[r]}" in lines
+    short = index.render(results, short=True, prefix="docs/results/")
+    assert "[index](docs/results/README.md)" in short.splitlines()[-1]
+
+    for config in (results / "raw").rglob("config.yaml"):  # every run current: no note
+        _set_revision(config, REVISION)
+    table = index.render(results)
+    assert "old code" not in table and "revision 2:" not in table
 
 
 def test_bad_reproduction_tables_and_missing_blocks_are_one_line_errors(tmp_path, capsys):
