@@ -3,7 +3,7 @@
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
-bash scripts/bootstrap.sh "dev,mujoco,mario,sweep"
+bash scripts/bootstrap.sh "dev,mujoco,mario,sweep,robotics"
 # tests/test_report.py opens the report in Debian's headless Chromium (driven by playwright with
 # executable_path; playwright never downloads a browser here).
 if ! command -v chromium >/dev/null 2>&1; then
