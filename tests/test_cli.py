@@ -28,8 +28,10 @@ def peg(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
 
 
 @pytest.fixture(scope="module")
-def trained_run(tmp_path_factory):
+def trained_run(tmp_path_factory, request):
+    """A debug run on the --device option's device."""
     logdir = tmp_path_factory.mktemp("runs") / "debug"
+    device = request.config.getoption("--device")
     first = peg(
         "train",
         "--env",
@@ -41,14 +43,17 @@ def trained_run(tmp_path_factory):
         "--logdir",
         str(logdir),
         "--no-progress",
+        "--device",
+        device,
     )
     assert first.returncode == 0, first.stderr
-    return logdir, first
+    return logdir, first, device
 
 
 @pytest.mark.slow
+@pytest.mark.device
 def test_train_evaluates_checkpoints_and_resumes(trained_run):
-    logdir, first = trained_run
+    logdir, first, device = trained_run
     result = json.loads(first.stdout.strip().splitlines()[-1])
     assert result["env_steps"] == 500
     events = read_metrics(logdir / "metrics.jsonl")
@@ -72,6 +77,8 @@ def test_train_evaluates_checkpoints_and_resumes(trained_run):
         "--logdir",
         str(logdir),
         "--no-progress",
+        "--device",
+        device,
     )
     assert again.returncode == 0, again.stderr
     assert json.loads(again.stdout.strip().splitlines()[-1])["env_steps"] == 700
@@ -84,7 +91,7 @@ def test_train_evaluates_checkpoints_and_resumes(trained_run):
 
 @pytest.mark.slow
 def test_eval_command_prints_json(trained_run):
-    logdir, _ = trained_run
+    logdir, *_ = trained_run
     out = peg("eval", "--logdir", str(logdir))
     assert out.returncode == 0, out.stderr
     result = json.loads(out.stdout)
@@ -94,7 +101,7 @@ def test_eval_command_prints_json(trained_run):
 
 @pytest.mark.slow
 def test_eval_precision_override(trained_run):
-    logdir, _ = trained_run
+    logdir, *_ = trained_run
     out = peg("eval", "--logdir", str(logdir), "--episodes", "1", "--precision", "fp32")
     assert out.returncode == 0, out.stderr
     assert json.loads(out.stdout)["precision"] == "fp32"
@@ -109,7 +116,7 @@ def test_eval_is_reproducible_whatever_the_global_rng(trained_run, monkeypatch):
 
     from peg.run import evaluate
 
-    logdir, _ = trained_run
+    logdir, *_ = trained_run
     recorded = []
 
     def recording(*args, **kwargs):

@@ -14,27 +14,28 @@ from peg.bench import synthetic_batch
 
 
 @pytest.mark.slow
+@pytest.mark.device
 @pytest.mark.parametrize("recompute", [False, True], ids=["kept", "recomputed"])
-def test_compiled_objectives_match_eager_and_train(debug_cfg, maze, monkeypatch, recompute):
+def test_compiled_objectives_match_eager_and_train(debug_cfg, maze, monkeypatch, recompute, device):
     # Inductor draws its own random numbers unless told to call torch's generator. (A
     # monkeypatched inductor setting does not survive its undo: the config module deletes it.)
     with inductor_config.patch(fallback_random=True):
-        _check_compiled(debug_cfg, maze, monkeypatch, recompute)
+        _check_compiled(debug_cfg, maze, monkeypatch, recompute, device)
 
 
-def _check_compiled(debug_cfg, maze, monkeypatch, recompute: bool) -> None:
+def _check_compiled(debug_cfg, maze, monkeypatch, recompute: bool, device: torch.device) -> None:
     torch._dynamo.reset()
     counters = torch._dynamo.utils.counters
     counters.clear()
     debug_cfg.behavior.horizon = 2  # the graph unrolls the rollout: shorter compiles faster
     debug_cfg.behavior.recompute_rollouts = recompute
     spec = obs_spec(maze)
-    eager = Agent(spec, debug_cfg, torch.device("cpu"), "fp32")
+    eager = Agent(spec, debug_cfg, device, "fp32")
     debug_cfg.compile = True
-    compiled = Agent(spec, debug_cfg, torch.device("cpu"), "fp32")
+    compiled = Agent(spec, debug_cfg, device, "fp32")
     compiled.load_state_dict(eager.state_dict())
     assert compiled.state_dict().keys() == eager.state_dict().keys()  # checkpoints unchanged
-    batch = synthetic_batch(debug_cfg, maze, torch.device("cpu"))
+    batch = synthetic_batch(debug_cfg, maze, device)
 
     results = []
     for agent in (eager, compiled):
