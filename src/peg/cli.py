@@ -10,7 +10,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from peg.errors import PegError
+from peg.errors import PegError, WriteError
 
 USAGE = """usage: peg COMMAND [ARGS]
 
@@ -68,6 +68,20 @@ def parse_train_config(args: Sequence[str]):
     return cfg
 
 
+def _check_seed(seed: int) -> None:
+    if not 0 <= seed < 2**32:
+        raise PegError(f"--seed must be in [0, 2**32), got {seed}")
+
+
+def _output_failed(e: OSError, what: str, intact: str) -> WriteError:
+    """A failed write of a command's output (figures, a report) as one line."""
+    where = f" ({e.filename})" if e.filename else ""
+    return WriteError(
+        f"could not write {what}{where}: {e.strerror or e}; {intact}; "
+        "free space and rerun the same command"
+    )
+
+
 def _tyro_error(text: str) -> str:
     """Condense tyro's boxed parse error into one line."""
     # rich draws the box with unicode lines on a terminal or pipe, with dashes elsewhere.
@@ -108,6 +122,7 @@ def cmd_eval(args: Sequence[str]) -> int:
     ns = parser.parse_args(list(args))
     if ns.episodes is not None and ns.episodes <= 0:
         raise PegError(f"--episodes must be a positive integer, got {ns.episodes}")
+    _check_seed(ns.seed)
     from peg.run.evaluate import evaluate_run
 
     print(json.dumps(evaluate_run(Path(ns.logdir), ns.episodes, ns.seed, ns.precision)))
@@ -201,9 +216,16 @@ def cmd_figures(args: Sequence[str]) -> int:
     ns = parser.parse_args(list(args))
     if ns.context <= 0:
         raise PegError(f"--context must be a positive integer, got {ns.context}")
+    _check_seed(ns.seed)
     from peg.report.figures import make_figures
 
-    print(json.dumps(make_figures(Path(ns.logdir), ns.context, ns.goal, ns.seed, ns.episode)))
+    try:
+        written = make_figures(Path(ns.logdir), ns.context, ns.goal, ns.seed, ns.episode)
+    except OSError as e:
+        raise _output_failed(
+            e, f"the figures into {Path(ns.logdir) / 'figures'}", "the rest of the run is only read"
+        ) from e
+    print(json.dumps(written))
     return 0
 
 
@@ -310,7 +332,12 @@ def cmd_report(args: Sequence[str]) -> int:
     from peg.report.build import make_report
 
     out = ns.out or ns.dirs[0] / "report"
-    print(make_report(ns.dirs, out, draw_figures=ns.figures))
+    try:
+        print(make_report(ns.dirs, out, draw_figures=ns.figures))
+    except OSError as e:
+        raise _output_failed(
+            e, f"the report into {out}", "the run directories are only read"
+        ) from e
     return 0
 
 
@@ -328,7 +355,7 @@ COMMANDS = {
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if not argv or argv[0] in ("-h", "--help"):
-        print(USAGE)
+        print(USAGE, file=sys.stdout if argv else sys.stderr)
         return 0 if argv else 2
     command, rest = argv[0], argv[1:]
     if command not in COMMANDS:
@@ -342,6 +369,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except PegError as e:
         print(f"peg: error: {e}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        # Before training installs its handler (or in a command that only reads): every write
+        # is atomic, so nothing is lost.
+        print("peg: interrupted; nothing was lost, rerun the same command", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

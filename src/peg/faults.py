@@ -5,7 +5,8 @@ reaches the fault point NAME it prints ``peg-fault: NAME`` on stderr and sleeps 
 test can send a signal while the process is inside that phase. Without the variable (every real
 run) a fault point is one environment lookup and does nothing.
 
-Points: ``collect`` (a batch of episodes is about to be collected), ``update`` (an update is
+Points: ``start`` (a trainer is being set up, before its signal handlers), ``collect`` (a
+batch of episodes is about to be collected), ``update`` (an update is
 about to run), ``episode-write`` (an episode's temp file is written and synced, not yet renamed),
 ``checkpoint-write`` (a checkpoint's temp file is written and synced, not yet renamed).
 """

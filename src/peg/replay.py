@@ -84,6 +84,13 @@ def _fsync_dir(directory: Path) -> None:
         os.close(fd)
 
 
+def _non_finite(ep: Episode) -> str | None:
+    """The first float key of an episode holding a NaN or an infinity, if any."""
+    return next(
+        (k for k, a in ep.items() if a.dtype.kind == "f" and not np.isfinite(a).all()), None
+    )
+
+
 def _read_npz(path: Path) -> dict[str, np.ndarray]:
     with np.load(path, allow_pickle=False) as f:
         return {key: f[key] for key in f.files}
@@ -284,7 +291,7 @@ class Replay:
         self._append(index, ep, length)
         self._evict()
 
-    def load(self) -> int:
+    def load(self, set_aside_damaged: bool = False) -> int:
         """Rebuild the memory contents from ``directory``; returns the episodes now held.
 
         Holds the newest episode files that fit ``capacity_steps`` (as the live store did),
@@ -292,7 +299,9 @@ class Replay:
         Corrupt files are skipped with a warning and renamed to ``*.corrupt``; leftover temp
         files are removed. Counters become at least what the file names imply and the next
         index follows the largest index seen. Raises ValueError if a readable file holds keys,
-        dtypes or shapes different from the others (the replay is then left unchanged).
+        dtypes or shapes different from the others (the replay is then left unchanged); with
+        `set_aside_damaged`, such files (keys, dtypes or shapes unlike most of those read) and
+        files holding NaN or infinite values are skipped and renamed to ``*.corrupt`` instead.
         """
         if self._directory is None:
             raise ValueError("Replay.load needs a directory")
@@ -306,13 +315,14 @@ class Replay:
             for i in range(self._head, len(self._eps))
         }
         spec = self._spec
-        chosen: list[tuple[int, Episode, int]] = []
+        chosen: list[tuple[int, Episode, int, _Spec | None, Path]] = []
         steps = 0
         for index, length, path in reversed(files):
             if chosen and steps + length > self._capacity:
                 break
             if index in held:
                 ep, got = held[index]
+                ep_spec = self._spec
             else:
                 try:
                     raw = _read_npz(path)
@@ -320,19 +330,34 @@ class Replay:
                     self._quarantine(path, f"unreadable ({type(exc).__name__}: {exc})")
                     continue
                 try:
-                    ep, got, ep_spec = self._prepare(raw, spec, copy=False)
+                    ep, got, ep_spec = self._prepare(
+                        raw, None if set_aside_damaged else spec, copy=False
+                    )
                 except ValueError as exc:
-                    raise ValueError(f"episode file {path}: {exc}") from exc
+                    if not set_aside_damaged:
+                        raise ValueError(f"episode file {path}: {exc}") from exc
+                    self._quarantine(path, str(exc))
+                    continue
                 if got != length:
                     self._quarantine(path, f"holds {got} steps but its name says {length}")
                     continue
+                if set_aside_damaged and (bad := _non_finite(ep)):
+                    self._quarantine(path, f"{bad!r} holds NaN or infinite values")
+                    continue
                 spec = ep_spec if spec is None else spec
-            chosen.append((index, ep, got))
+            chosen.append((index, ep, got, ep_spec, path))
             steps += got
+        if set_aside_damaged and chosen:
+            specs = [c[3] for c in chosen]
+            spec = self._spec or max(specs, key=specs.count)
+            for c in chosen:
+                if c[3] != spec:
+                    self._quarantine(c[4], "its keys, dtypes or shapes differ from the others'")
+            chosen = [c for c in chosen if c[3] == spec]
         chosen.reverse()
         self._clear_store()
         self._spec = spec
-        for index, ep, length in chosen:
+        for index, ep, length, _, _ in chosen:
             self._append(index, ep, length)
         self._evict()  # no-op by construction
         self._next_index = max(self._next_index, max_index + 1)

@@ -28,8 +28,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from peg.errors import ConfigError, MissingExtraError, PegError
+from peg.errors import ConfigError, MissingExtraError, PegError, WriteError
 from peg.run.logger import read_metrics
+from peg.run.rundir import check_writable
 from peg.sweep_spec import SweepSpec, Trial
 
 STATE_FILE = "sweep.json"
@@ -119,8 +120,15 @@ def _error_message(error: BaseException) -> str:
 
 def _write_json(path: Path, data: Any) -> None:
     tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(data, indent=1) + "\n")
-    os.replace(tmp, path)
+    try:
+        tmp.write_text(json.dumps(data, indent=1) + "\n")
+        os.replace(tmp, path)
+    except OSError as e:
+        tmp.unlink(missing_ok=True)
+        raise WriteError(
+            f"could not write {path} ({e.strerror or e}); the trials' run directories and the "
+            "previous sweep.json are intact; free space and rerun the sweep"
+        ) from e
 
 
 def _row(spec: SweepSpec, trial: Trial) -> dict[str, Any]:
@@ -249,9 +257,13 @@ def run_sweep(
     rows = [_row(spec, t) for t in trials]
     for trial, row in zip(trials, rows, strict=True):
         row["args"] = trial.train_args(spec.dir.resolve() / row["logdir"])
-    spec.dir.mkdir(parents=True, exist_ok=True)
-    if spec.path.resolve() != (spec.dir / "sweep.yaml").resolve():
-        shutil.copyfile(spec.path, spec.dir / "sweep.yaml")
+    check_writable(spec.dir, "sweep directory")
+    try:
+        spec.dir.mkdir(parents=True, exist_ok=True)
+        if spec.path.resolve() != (spec.dir / "sweep.yaml").resolve():
+            shutil.copyfile(spec.path, spec.dir / "sweep.yaml")
+    except OSError as e:
+        raise WriteError(f"could not write {spec.dir / 'sweep.yaml'} ({e.strerror or e})") from e
     todo = []
     for row in rows:
         if row["status"] == "failed":

@@ -180,6 +180,8 @@ def load_spec(path: Path) -> SweepSpec:
         data = yaml.safe_load(path.read_text())
     except OSError as e:
         raise PegError(f"cannot read sweep file {str(path)!r} ({e.strerror or e})") from e
+    except UnicodeDecodeError as e:
+        raise ConfigError(f"{path} is not a text file, so not a sweep file ({e.reason})") from e
     except yaml.YAMLError as e:
         raise ConfigError(f"{path} is not valid YAML ({str(e).splitlines()[0]})") from e
     if not isinstance(data, dict):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import logging
 import os
 import re
@@ -67,9 +68,13 @@ class Checkpointer:
         try:
             self.directory.mkdir(parents=True, exist_ok=True)
             self.remove_stale_temps()
+            # Serialised in memory first: a write that fails is then an OSError naming its
+            # cause, not the zip writer's "unexpected pos".
+            buffer = io.BytesIO()
+            torch.save(state, buffer)
             try:
                 with open(tmp, "wb") as f:
-                    torch.save(state, f)
+                    f.write(buffer.getbuffer())
                     f.flush()
                     os.fsync(f.fileno())
                 faults.point("checkpoint-write")
@@ -99,9 +104,10 @@ class Checkpointer:
             except Exception as e:
                 bad = keep_aside(path, ".corrupt")
                 log.warning(
-                    "checkpoint %s is unreadable (%s); kept as %s, trying the previous one",
+                    "checkpoint %s is unreadable (%s); kept as %s, %s",
                     path,
                     str(e).splitlines()[0] if str(e) else type(e).__name__,
                     bad.name,
+                    "trying the previous one" if self.paths() else "no other checkpoint is left",
                 )
         return None

@@ -12,20 +12,25 @@ from typing import Any
 from peg.errors import WriteError
 
 
+def _event(line: bytes) -> dict[str, Any] | None:
+    """The event of one complete metrics.jsonl line; None for a damaged line (binary garbage,
+    not JSON, not an object)."""
+    if not line.endswith(b"\n"):
+        return None
+    try:
+        event = json.loads(line)
+    except (json.JSONDecodeError, UnicodeDecodeError):
+        return None
+    return event if isinstance(event, dict) else None
+
+
 def read_metrics(path: Path) -> list[dict[str, Any]]:
-    """All complete events of a metrics.jsonl; a half-written last line is ignored."""
-    events = []
+    """All complete events of a metrics.jsonl; damaged lines and a half-written last line are
+    skipped."""
     if not Path(path).exists():
-        return events
-    with open(path) as f:
-        for line in f:
-            if not line.endswith("\n"):
-                break
-            try:
-                events.append(json.loads(line))
-            except json.JSONDecodeError:
-                continue
-    return events
+        return []
+    with open(path, "rb") as f:
+        return [e for line in f if (e := _event(line)) is not None]
 
 
 class Logger:
@@ -38,7 +43,8 @@ class Logger:
         Events after it describe updates that are redone; they move to `metrics.jsonl.cut`
         (and TensorBoard hides them), so metrics.jsonl is the history of the resumed run."""
         self.path = Path(logdir) / "metrics.jsonl"
-        self._repair_tail()
+        self._tb_dir = Path(logdir) / "tensorboard"
+        self._repair()
         if keep_until is not None:
             self._cut_after(keep_until)
         self._file = open(self.path, "a")  # noqa: SIM115 - kept open for the run
@@ -47,7 +53,10 @@ class Logger:
             from torch.utils.tensorboard import SummaryWriter
 
             purge = None if keep_until is None else keep_until + 1
-            self._tb = SummaryWriter(str(Path(logdir) / "tensorboard"), purge_step=purge)
+            try:
+                self._tb = SummaryWriter(str(self._tb_dir), purge_step=purge)
+            except OSError as e:
+                raise self._tb_error(e) from e
 
     def _set_aside(self, name: str, data: bytes, cut: int) -> None:
         """Append `data[cut:]` to the side file `name`, then truncate metrics.jsonl at `cut`.
@@ -62,14 +71,36 @@ class Logger:
             f.truncate(cut)
             os.fsync(f.fileno())
 
-    def _repair_tail(self) -> None:
-        """Drop a half-written last line (kept in metrics.jsonl.partial) before appending."""
+    def _repair(self) -> None:
+        """Move damaged lines (binary garbage, a half-written last line) to
+        metrics.jsonl.partial before appending; only appended to, so nothing is lost."""
         if not self.path.exists():
             return
         data = self.path.read_bytes()
-        if data and not data.endswith(b"\n"):
+        lines = data.splitlines(keepends=True)
+        bad = [ln for ln in lines if _event(ln) is None]
+        if not bad:
+            return
+        if data.endswith(b"\n") or len(bad) > 1:
+            good = b"".join(ln for ln in lines if _event(ln) is not None)
+            aside = b"".join(ln if ln.endswith(b"\n") else ln + b"\n" for ln in bad)
+            self._rewrite("metrics.jsonl.partial", aside, good)
+        else:  # only a half-written last line: truncate in place
             cut = data.rfind(b"\n") + 1
             self._set_aside("metrics.jsonl.partial", data + b"\n", cut)
+
+    def _rewrite(self, name: str, aside: bytes, good: bytes) -> None:
+        """Append `aside` to the side file `name`, then replace metrics.jsonl by `good`."""
+        with open(self.path.with_name(name), "ab") as f:
+            f.write(aside)
+            f.flush()
+            os.fsync(f.fileno())
+        tmp = self.path.with_name(self.path.name + ".tmp")
+        with open(tmp, "wb") as f:
+            f.write(good)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, self.path)
 
     def _cut_after(self, step: int) -> None:
         """Move the events from the first one logged after env step `step` to metrics.jsonl.cut."""
@@ -78,10 +109,7 @@ class Logger:
         data = self.path.read_bytes()
         offset = 0
         for line in data.splitlines(keepends=True):
-            try:
-                logged = json.loads(line).get("step")
-            except (json.JSONDecodeError, AttributeError):
-                logged = None
+            logged = (_event(line) or {}).get("step")
             if isinstance(logged, int) and logged > step:
                 self._set_aside("metrics.jsonl.cut", data, offset)
                 return
@@ -100,14 +128,28 @@ class Logger:
                 "(a half-written last line is set aside on resume)"
             ) from e
         if self._tb is not None:
-            for k, v in metrics.items():
-                if isinstance(v, int | float) and not isinstance(v, bool):
-                    self._tb.add_scalar(k, v, step)
-            self._tb.flush()
+            try:
+                for k, v in metrics.items():
+                    if isinstance(v, int | float) and not isinstance(v, bool):
+                        self._tb.add_scalar(k, v, step)
+                self._tb.flush()
+            except OSError as e:
+                raise self._tb_error(e) from e
 
-    def close(self) -> None:
-        # After a write error (already reported) closing flushes again and fails again.
+    def _tb_error(self, e: OSError) -> WriteError:
+        return WriteError(
+            f"could not write TensorBoard events to {self._tb_dir} ({e.strerror or e}); "
+            f"{self.path} holds every event logged; free space and rerun the same command to resume"
+        )
+
+    def close(self, quiet: bool = False) -> None:
+        """Close the files; a write error is a WriteError unless `quiet` (after an error
+        already being reported, closing flushes again and fails again)."""
         with contextlib.suppress(OSError):
             self._file.close()
         if self._tb is not None:
-            self._tb.close()
+            try:
+                self._tb.close()
+            except OSError as e:
+                if not quiet:
+                    raise self._tb_error(e) from e

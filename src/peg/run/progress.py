@@ -1,16 +1,29 @@
-"""A terminal progress bar: env steps, fps and the latest evaluation success."""
+"""A terminal progress bar: env steps, steps per second, the latest evaluation success, ETA."""
 
 from __future__ import annotations
 
 import time
 from typing import Any
 
-from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeRemainingColumn
+from rich.progress import BarColumn, MofNCompleteColumn, TextColumn
 from rich.progress import Progress as RichProgress
+
+
+def rate_and_eta(steps: int, total: int, first: tuple[float, int], now: float) -> tuple[str, str]:
+    """(env steps per second, time left as H:MM:SS) from the steps taken since `first`
+    (time, steps) when the process started; dashes until a step was taken."""
+    seconds, taken = now - first[0], steps - first[1]
+    if seconds <= 0 or taken <= 0:
+        return "-", "-:--:--"
+    rate = taken / seconds
+    left = max(total - steps, 0) / rate
+    hours, rest = divmod(round(left), 3600)
+    return f"{rate:.0f}", f"{hours}:{rest // 60:02d}:{rest % 60:02d}"
 
 
 class Progress:
     def __init__(self, total: int, enabled: bool = True) -> None:
+        self.total = total
         self._bar = None
         if enabled:
             self._bar = RichProgress(
@@ -19,22 +32,23 @@ class Progress:
                 MofNCompleteColumn(),
                 TextColumn("{task.fields[fps]} steps/s"),
                 TextColumn("eval {task.fields[success]}"),
-                TimeRemainingColumn(),
+                TextColumn("ETA {task.fields[eta]}"),
             )
             self._bar.start()
-            self._task = self._bar.add_task("train", total=total, fps="-", success="-")
-        self._last: tuple[float, int] | None = None
+            self._task = self._bar.add_task(
+                "train", total=total, fps="-", success="-", eta="-:--:--"
+            )
+        self._first: tuple[float, int] | None = None
 
     def update(self, steps: int, last_eval: dict[str, Any] | None) -> None:
         if self._bar is None:
             return
         now = time.time()
-        fps = "-"
-        if self._last is not None and now > self._last[0]:
-            fps = f"{(steps - self._last[1]) / (now - self._last[0]):.0f}"
-        self._last = (now, steps)
+        if self._first is None:
+            self._first = (now, steps)
+        fps, eta = rate_and_eta(steps, self.total, self._first, now)
         success = "-" if not last_eval else f"{last_eval['success_mean']:.2f}"
-        self._bar.update(self._task, completed=steps, fps=fps, success=success)
+        self._bar.update(self._task, completed=steps, fps=fps, success=success, eta=eta)
 
     def close(self) -> None:
         if self._bar is not None:

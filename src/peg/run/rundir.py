@@ -3,6 +3,8 @@ by the same revision of peg."""
 
 from __future__ import annotations
 
+import fcntl
+import logging
 import os
 import tempfile
 from pathlib import Path
@@ -12,8 +14,9 @@ import yaml
 
 from peg import config as config_lib
 from peg.config import Config
-from peg.errors import ConfigError, PegError, RunDirError
+from peg.errors import ConfigError, PegError, RunDirError, WriteError
 
+log = logging.getLogger(__name__)
 REVISION = 3
 """What a run directory's episodes and checkpoints mean, saved in config.yaml as `revision`: it
 goes up when a change leaves those of older runs unfit to continue under the new code (a run
@@ -28,16 +31,33 @@ REVISIONS = {
     "world-model step and uniform-only pretraining (1 + 100 updates)",
 }
 REVISION_KEY = "revision"
+HEADER = "# peg run config; written by peg train, closed by the line below the last field\n"
+FOOTER = "# end of peg run config\n"
+"""config.yaml opens with HEADER and closes with FOOTER: a file with the first line and not the
+last was cut short (damage, not an edit). One with neither is the legacy format (written before
+these lines existed): it is checked against the checkpoint's copy and rewritten."""
+LOCK_NAME = "train.lock"
 
 
-def _read_saved(logdir: Path) -> tuple[Path, Any] | None:
-    """(path, parsed YAML) of a run directory's config.yaml, or None for a new run."""
+class DamagedConfigError(RunDirError):
+    """config.yaml was cut short (it has HEADER but not FOOTER)."""
+
+
+def _read_saved(logdir: Path) -> tuple[Path, Any, bool] | None:
+    """(path, parsed YAML, legacy format) of a run directory's config.yaml, or None for a new
+    run. Raises DamagedConfigError for a config.yaml that was cut short."""
     path = Path(logdir) / "config.yaml"
     if not path.exists():
         return None
     try:
-        return path, yaml.safe_load(path.read_text())
-    except (OSError, UnicodeDecodeError, yaml.YAMLError) as e:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as e:
+        raise _invalid(path, e) from e
+    if text.startswith(HEADER) and not text.endswith(FOOTER):
+        raise DamagedConfigError(f"{path} was cut short (no closing line {FOOTER.strip()!r})")
+    try:
+        return path, yaml.safe_load(text), not text.startswith(HEADER)
+    except yaml.YAMLError as e:
         raise _invalid(path, e) from e
 
 
@@ -68,9 +88,16 @@ def _parse(path: Path, data: Any) -> Config:
 
 def load_saved_config(logdir: Path) -> Config | None:
     """The config saved in a run directory, or None for a new run (of any revision: reading
-    an older run's config, e.g. for `peg eval`, is allowed)."""
+    an older run's config, e.g. for `peg eval`, is allowed). Raises DamagedConfigError where
+    config.yaml was cut short."""
     saved = _read_saved(logdir)
-    return None if saved is None else _parse(*saved)
+    return None if saved is None else _parse(saved[0], saved[1])
+
+
+def checkpoint_config(state: dict[str, Any]) -> Config | None:
+    """The copy of the config a checkpoint holds (None in checkpoints written before copies)."""
+    copy = state.get("config")
+    return None if copy is None else config_lib.from_dict(copy)
 
 
 def _check_revision(path: Path, data: Any) -> None:
@@ -96,21 +123,52 @@ def _check_revision(path: Path, data: Any) -> None:
     )
 
 
-def check_writable(logdir: Path) -> None:
+def check_writable(logdir: Path, what: str = "logdir") -> None:
+    """Refuse, without writing, a directory (`what` names it) that cannot be created or
+    written: a file, inside a file, read-only, not permitted."""
+    logdir = Path(logdir)
     if logdir.exists() and not logdir.is_dir():
-        raise RunDirError(f"logdir {str(logdir)!r} exists and is not a directory")
+        raise RunDirError(f"{what} {str(logdir)!r} exists and is not a directory")
     parent = logdir
     while not parent.exists():
         parent = parent.parent
     if not parent.is_dir():
-        raise RunDirError(f"logdir {str(logdir)!r} is inside {str(parent)!r}, which is a file")
+        raise RunDirError(f"{what} {str(logdir)!r} is inside {str(parent)!r}, which is a file")
     # A real probe: permission bits say nothing for root or for read-only file systems.
     try:
         fd, probe = tempfile.mkstemp(prefix=".peg-write-probe-", dir=parent)
     except OSError as e:
-        raise RunDirError(f"logdir {str(logdir)!r} is not writable ({e.strerror})") from e
+        raise RunDirError(f"{what} {str(logdir)!r} is not writable ({e.strerror})") from e
     os.close(fd)
     os.unlink(probe)
+
+
+def _inside_a_run(logdir: Path) -> Path | None:
+    """The run directory that `logdir` would lie inside (e.g. RUN/replay), if any."""
+    for parent in Path(logdir).resolve().parents:
+        if (parent / "config.yaml").is_file() and (parent / "replay").is_dir():
+            return parent
+    return None
+
+
+def _changes(a: Config, b: Config) -> dict[str, tuple[Any, Any]]:
+    """The fields that differ between `a` and `b`, but for RESUMABLE_CHANGES."""
+    return {k: v for k, v in config_lib.diff(a, b).items() if k not in config_lib.RESUMABLE_CHANGES}
+
+
+def _check_same(logdir: Path, saved: Config, cfg: Config) -> None:
+    """Refuse a config that differs from the saved one (but for RESUMABLE_CHANGES), unless
+    `cfg.force_config`."""
+    if cfg.force_config:
+        return
+    changed = _changes(saved, cfg)
+    if changed:
+        name, (old, new) = next(iter(changed.items()))
+        more = f" (and {len(changed) - 1} more)" if len(changed) > 1 else ""
+        raise ConfigError(
+            f"config of {str(logdir)!r} differs: {name} was {old!r}, now {new!r}{more}; "
+            "use the same arguments to resume, or --force-config to override"
+        )
 
 
 def check_run_dir(logdir: Path, cfg: Config) -> bool:
@@ -118,44 +176,125 @@ def check_run_dir(logdir: Path, cfg: Config) -> bool:
 
     A resumed run must have been written by this REVISION of peg (`--force-config` does not
     change that) and have the same config (except fields in RESUMABLE_CHANGES) unless
-    `cfg.force_config`.
+    `cfg.force_config`. A config.yaml that was cut short, or of the legacy format, is compared
+    later, once the checkpoint's copy is loaded (`settle_config`).
     """
     logdir = Path(logdir)
     check_writable(logdir)
-    found = _read_saved(logdir)
+    outer = _inside_a_run(logdir)
+    if outer is not None:
+        raise RunDirError(
+            f"logdir {str(logdir)!r} is inside the run directory {str(outer)!r}; "
+            "choose a logdir outside it"
+        )
+    try:
+        found = _read_saved(logdir)
+    except DamagedConfigError:
+        return True
     if found is None:
         return False
-    _check_revision(*found)
-    saved = _parse(*found)
-    if not cfg.force_config:
-        changed = {
-            k: v
-            for k, v in config_lib.diff(saved, cfg).items()
-            if k not in config_lib.RESUMABLE_CHANGES
-        }
-        if changed:
-            name, (old, new) = next(iter(changed.items()))
-            more = f" (and {len(changed) - 1} more)" if len(changed) > 1 else ""
-            raise ConfigError(
-                f"config of {str(logdir)!r} differs: {name} was {old!r}, now {new!r}{more}; "
-                "use the same arguments to resume, or --force-config to override"
-            )
+    path, data, legacy = found
+    _check_revision(path, data)
+    saved = _parse(path, data)
+    if not legacy:  # a legacy one is checked against the checkpoint's copy first
+        _check_same(logdir, saved, cfg)
     return True
 
 
-def write_config(logdir: Path, cfg: Config) -> None:
-    """Write (or replace) `logdir/config.yaml` atomically, with this peg's REVISION."""
+def settle_config(logdir: Path, cfg: Config, copy: Config | None) -> None:
+    """Write config.yaml for a run of `cfg` that passed `check_run_dir` and whose checkpoint
+    (if any) is restored, with `copy` the checkpoint's copy of the config.
+
+    A config.yaml that was cut short, or a legacy one that disagrees with `copy`, is damage:
+    `cfg` is compared with `copy` instead, and the file is kept aside as ``config.yaml.corrupt``
+    before the new one is written (a legacy config.yaml that agrees is simply rewritten)."""
     logdir = Path(logdir)
-    logdir.mkdir(parents=True, exist_ok=True)
+    path = logdir / "config.yaml"
+    damage = None
+    try:
+        found = _read_saved(logdir)
+    except DamagedConfigError as e:
+        damage = str(e)
+    else:
+        if found is not None and found[2]:
+            legacy = _parse(found[0], found[1])
+            changed = {} if copy is None else _changes(copy, legacy)
+            if changed:
+                name, (old, new) = next(iter(changed.items()))
+                damage = f"{path} disagrees with its checkpoint ({name} is {new!r}, was {old!r})"
+            else:
+                _check_same(logdir, legacy, cfg)
+    if damage is not None:
+        if copy is not None:
+            _check_same(logdir, copy, cfg)
+        from peg.run.checkpoint import keep_aside
+
+        try:
+            kept = keep_aside(path, ".corrupt")
+        except OSError as e:
+            raise WriteError(f"could not set {path} aside ({e.strerror or e})") from e
+        source = (
+            "the checkpoint's copy" if copy is not None else "this command (no checkpoint copy)"
+        )
+        log.warning(
+            "%s; kept as %s, config.yaml rebuilt, checked against %s", damage, kept.name, source
+        )
+    write_config(logdir, cfg)
+
+
+def write_config(logdir: Path, cfg: Config) -> None:
+    """Write (or replace) `logdir/config.yaml` atomically (temp file, fsync, rename), with this
+    peg's REVISION, between HEADER and FOOTER."""
+    logdir = Path(logdir)
     path = logdir / "config.yaml"
     tmp = path.with_name("config.yaml.tmp")
     data = {REVISION_KEY: REVISION, **config_lib.to_dict(cfg)}
-    tmp.write_text(yaml.safe_dump(data, sort_keys=False))
-    os.replace(tmp, path)
+    try:
+        logdir.mkdir(parents=True, exist_ok=True)
+        with open(tmp, "w") as f:
+            f.write(HEADER + yaml.safe_dump(data, sort_keys=False) + FOOTER)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except OSError as e:
+        tmp.unlink(missing_ok=True)
+        raise WriteError(
+            f"could not write {path} ({e.strerror or e}); nothing else was changed; free space "
+            "and rerun the same command"
+        ) from e
 
 
-def prepare_run_dir(logdir: Path, cfg: Config) -> bool:
-    """`check_run_dir`, then `write_config`. Returns True when resuming."""
-    resuming = check_run_dir(logdir, cfg)
-    write_config(logdir, cfg)
-    return resuming
+class RunLock:
+    """An exclusive lock on a run directory for the life of a training: a POSIX record lock on
+    `LOCK_NAME`, which the OS drops when the process ends (a killed run leaves no stale lock).
+    The file holds the pid of the last holder. Readers (eval, figures, report) take no lock."""
+
+    def __init__(self, logdir: Path) -> None:
+        logdir = Path(logdir)
+        self.path = logdir / LOCK_NAME
+        try:
+            logdir.mkdir(parents=True, exist_ok=True)
+            self._fd: int | None = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as e:
+            raise WriteError(f"could not create {self.path} ({e.strerror or e})") from e
+        try:
+            fcntl.lockf(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as e:
+            holder = os.pread(self._fd, 32, 0).decode(errors="replace").strip() or "unknown"
+            self.release()
+            raise RunDirError(
+                f"run directory {str(logdir)!r} is in use by another peg train (pid {holder}); "
+                "wait for it to end or stop it (peg eval, figures and report can read it meanwhile)"
+            ) from e
+        try:
+            os.ftruncate(self._fd, 0)
+            os.pwrite(self._fd, f"{os.getpid()}\n".encode(), 0)
+        except OSError as e:
+            self.release()
+            raise WriteError(f"could not write {self.path} ({e.strerror or e})") from e
+
+    def release(self) -> None:
+        """Drop the lock (closing the file drops this process's locks on it)."""
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None

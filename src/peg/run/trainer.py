@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import random
 import signal
 import time
@@ -16,7 +17,7 @@ from peg import faults
 from peg.agent import Agent, obs_spec
 from peg.config import Config
 from peg.device import pick_device, resolve_precision
-from peg.errors import ConfigError, NumericalFaultError, RunDirError, WriteError
+from peg.errors import ConfigError, NumericalFaultError, WriteError
 from peg.goals.base import Goal, GoalPicker, PickContext
 from peg.goals.registry import make_picker
 from peg.replay import Replay
@@ -26,7 +27,7 @@ from peg.run.env_config import make_run_env, resolve_env
 from peg.run.evaluate import evaluate
 from peg.run.logger import Logger
 from peg.run.progress import Progress
-from peg.run.rundir import check_run_dir, write_config
+from peg.run.rundir import RunLock, check_run_dir, checkpoint_config, settle_config
 from peg.run.schedules import make_schedule
 
 
@@ -55,10 +56,15 @@ def check_against_env(cfg: Config, env) -> None:
             )
 
 
+class _Stopped(Exception):
+    """A stop signal arrived inside a batch of episodes: the batch is abandoned."""
+
+
 class Trainer:
     """Wires env, replay, agent, picker, schedule, logger and checkpoints for one run directory."""
 
     def __init__(self, cfg: Config) -> None:
+        faults.point("start")
         self.cfg = cfg
         self.logdir = Path(cfg.logdir)
         # Everything that can reject the config by name comes before the run directory is touched.
@@ -74,15 +80,23 @@ class Trainer:
         # Checks only; the run directory is first written once its checkpoint is restored, so a
         # resume that fails (e.g. --force-config with other model sizes) leaves it as it was.
         check_run_dir(self.logdir, cfg)
+        # One trainer per run directory: a second one would log every event twice and overwrite
+        # the first one's episodes. Every write below happens under this lock.
+        self._lock = RunLock(self.logdir)
+        try:
+            self._setup(cfg, probe)
+        except BaseException:
+            self._lock.release()
+            raise
+
+    def _setup(self, cfg: Config, probe) -> None:
+        """Agent, replay, checkpoint and logger, under the run directory's lock."""
         seed_everything(cfg.seed)
         self.eval_envs = [make_run_env(cfg) for _ in range(len(probe.eval_goals()))]
         self.key = probe.obs_key
         self.agent = Agent(obs_spec(probe), cfg, self.device, self.precision)
         self.replay = Replay(cfg.replay_capacity, self.logdir / "replay", seed=cfg.seed)
-        try:
-            self.replay.load()
-        except ValueError as e:
-            raise RunDirError(f"{e}; use a new logdir for a different environment") from e
+        self.replay.load(set_aside_damaged=True)
         self.checkpointer = Checkpointer(self.logdir / "checkpoints")
         self.rng = np.random.default_rng(cfg.seed)
         self.updates = 0
@@ -93,8 +107,9 @@ class Trainer:
         self.elapsed = 0.0
         self.last_eval: dict[str, Any] | None = None
         self.window: dict[str, list[float]] = {}  # update metrics since the last log event
+        self.batch_start: dict[str, Any] | None = None  # state before the batch in flight
         self.resumed = self._restore()
-        write_config(self.logdir, cfg)
+        settle_config(self.logdir, cfg, self._ckpt_config)
         resuming = self.resumed or self.episodes > 0
         self.logger = Logger(self.logdir, keep_until=self.ckpt_env_steps if resuming else None)
         self._stop_signal: int | None = None
@@ -127,6 +142,7 @@ class Trainer:
             },
             "window": {k: list(v) for k, v in self.window.items()},
             "last_eval": self.last_eval,
+            "config": config_lib.to_dict(self.cfg),
         }
 
     def _restore(self) -> bool:
@@ -137,8 +153,10 @@ class Trainer:
         self.checkpointer.remove_stale_temps()
         state = self.checkpointer.load_latest(map_location=self.device)
         self.ckpt_env_steps = -1
+        self._ckpt_config = None
         ckpt_episodes = 0
         if state is not None:
+            self._ckpt_config = checkpoint_config(state)
             try:
                 self.agent.load_full_state(state["agent"])
                 self.picker.load_state_dict(state["picker"])
@@ -192,13 +210,13 @@ class Trainer:
             return 0
         return cfg.pretrain + (steps - cfg.prefill) // cfg.train_every
 
-    def train_owed(self, in_flight: int = 0, stoppable: bool = True) -> bool:
+    def train_owed(self, in_flight: int = 0) -> bool:
         """Run the updates `updates_due(in_flight)` asks for, their metrics into the window; a
-        stop signal ends them early where `stoppable`. Returns whether any ran."""
+        stop signal ends them between two updates (the rest stay owed: `updates_due` derives
+        them from the env steps, so a resumed run does them as if never stopped). Returns
+        whether any ran."""
         before = self.updates
-        while self.updates < self.updates_due(in_flight) and not (
-            stoppable and self._stop_signal is not None
-        ):
+        while self.updates < self.updates_due(in_flight) and self._stop_signal is None:
             for k, v in self.update().items():
                 self.window.setdefault(k, []).append(v)
         return self.updates > before
@@ -236,9 +254,14 @@ class Trainer:
     def collect(self, random_actions: bool) -> list[dict[str, np.ndarray]]:
         """One batch of episodes, one per env, written to the replay. With the policies acting,
         the updates their steps are owed run after each lockstep step, so no policy acts on
-        weights more than one lockstep step behind; a stop signal waits for the batch's end
-        (its episodes depend on those updates)."""
+        weights more than one lockstep step behind.
+
+        A stop signal abandons the batch at the next lockstep step or between two updates
+        (raising `_Stopped`): its episodes are not written, and `self.batch_start` holds the
+        state the batch started from, which the stop checkpoint saves, so the resumed run
+        collects the same batch again, as if never stopped."""
         faults.point("collect")
+        self.batch_start = copy.deepcopy(self.state())  # (cheap next to a batch's updates)
         n = len(self.envs)
         first = self.episodes
         plans = [self.schedule.plan(first + i) for i in range(n)]
@@ -250,6 +273,12 @@ class Trainer:
             ctx = PickContext(self.agent, self.envs[i], self.replay, latent, state, self.rng)
             return self.picker.pick(ctx)
 
+        def on_step(taken: int) -> bool:
+            changed = not random_actions and self.train_owed(taken)
+            if self._stop_signal is not None:
+                raise _Stopped
+            return changed
+
         ge = self.cfg.go_explore
         episodes = rollout(
             self.envs,
@@ -259,8 +288,9 @@ class Trainer:
             seeds=self.rng.integers(2**31, size=n),
             hand_over=HandOver(ge.goal_steps, ge.subgoal_threshold),
             rng=self.rng,
-            on_step=None if random_actions else lambda taken: self.train_owed(taken, False),
+            on_step=on_step,
         )
+        self.batch_start = None
         for ep in episodes:
             try:
                 self.replay.add(ep)
@@ -305,14 +335,26 @@ class Trainer:
     def _on_signal(self, signum: int, _frame: Any) -> None:
         self._stop_signal = signum
 
+    def _finish(self, progress: Progress, handlers: dict, quiet: bool) -> None:
+        """Close the progress bar and the logger (`quiet`: its errors give way to the one
+        being raised), release the run directory, restore the signal handlers."""
+        progress.close()
+        try:
+            self.logger.close(quiet=quiet)
+        finally:
+            self._lock.release()
+            for s, h in handlers.items():
+                signal.signal(s, h)
+
     def train(self) -> dict[str, Any]:
         """Train until `cfg.steps` env steps; returns the final evaluation.
 
         Each round: the updates the episodes on disk are owed (pretraining, or on resume), then
         logging, evaluation and checkpoint when due, then one batch of episodes with the
-        updates owed during it. A SIGINT or SIGTERM ends the current phase (an episode batch,
-        one update, an evaluation), then the run checkpoints and returns; rerunning continues
-        exactly where it stopped.
+        updates owed during it. A SIGINT or SIGTERM stops between two updates (or two lockstep
+        steps; a batch of episodes is then abandoned and redone on resume) or at the end of an
+        evaluation, then the run checkpoints and returns {}; rerunning continues exactly where
+        it stopped.
         """
         cfg = self.cfg
         old_handlers = {
@@ -338,21 +380,28 @@ class Trainer:
                 progress.update(self.env_steps, self.last_eval)
                 if self.env_steps >= cfg.steps or self._stop_signal is not None:
                     break
-                self.collect(random_actions=self.env_steps < cfg.prefill)
+                try:
+                    self.collect(random_actions=self.env_steps < cfg.prefill)
+                except _Stopped:
+                    break
             if self._stop_signal is None and (
                 self.last_eval is None or self.last_eval["env_steps"] != self.env_steps
             ):
                 self.run_eval()
-            self.save(scheduled=self._stop_signal is None)
-        finally:
-            progress.close()
-            self.logger.close()
-            for s, h in old_handlers.items():
-                signal.signal(s, h)
+            if self.batch_start is not None:  # the stop abandoned a batch: save its start
+                self.batch_start["counters"]["elapsed"] = self.wall_time()
+                self.checkpointer.save(self.batch_start, self.batch_start["counters"]["updates"])
+            else:
+                self.save(scheduled=self._stop_signal is None)
+        except BaseException:
+            self._finish(progress, old_handlers, quiet=True)
+            raise
+        self._finish(progress, old_handlers, quiet=False)
         if self._stop_signal is not None:
             name = signal.Signals(self._stop_signal).name
             print(
                 f"stopped by {name} at {self.env_steps} env steps; checkpoint saved. "
                 f"Resume with the same command (logdir {self.logdir})."
             )
+            return {}
         return self.last_eval or {}
