@@ -94,7 +94,9 @@ def episode_length(name: str, make_kwargs: dict[str, Any] | None = None) -> int:
 
 def _make(gid: str, kwargs: dict[str, Any], render_mode: str | None) -> gym.Env:
     try:
-        return gym.make(gid, disable_env_checker=True, render_mode=render_mode, **kwargs)
+        if render_mode is not None:
+            kwargs = {**kwargs, "render_mode": render_mode}
+        return gym.make(gid, disable_env_checker=True, **kwargs)
     except ImportError as e:
         raise MissingExtraError(
             f"gym env {gid!r} needs a package that is not installed ({e}); for gymnasium-"
