@@ -139,9 +139,7 @@ def env_info(name: str) -> EnvInfo:
         return ENV_SPECS[name]
     except KeyError:
         choices = ", ".join(env_names())
-        raise UnknownNameError(
-            f"unknown env {name!r}; valid choices: {choices}, or gym:ID for a gymnasium goal env"
-        ) from None
+        raise UnknownNameError(f"unknown env {name!r}; valid choices: {choices}") from None
 
 
 def _gym_info(name: str) -> EnvInfo:
