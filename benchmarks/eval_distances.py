@@ -19,21 +19,22 @@ import torch
 
 from peg.agent import Agent
 from peg.config import Config
-from peg.envs.pointmaze import START_CELL, bfs_distances, cell_of, load_layout
-from peg.envs.registry import make_env
+from peg.envs.pointmaze import bfs_distances, load_layout
+from peg.run.env_config import make_run_env
 from peg.run.evaluate import goal_episodes, load_run
 
 
 def goal_diagnostics(cfg: Config, agent: Agent, goals: np.ndarray) -> dict[str, object]:
     """Deterministic achiever episodes toward `goals` (N, 2): closest approach and success rates."""
-    envs = [make_env(cfg.env) for _ in range(len(goals))]
+    maze = load_layout(cfg.pointmaze.layout)
+    envs = [make_run_env(cfg) for _ in range(len(goals))]
     episodes = goal_episodes(envs, agent, goals, np.random.default_rng(0))
     closest = [
         float(np.linalg.norm(ep["state"] - g, axis=1).min())
         for ep, g in zip(episodes, goals, strict=True)
     ]
     same_cell = [
-        bool((cell_of(ep["state"]) == cell_of(g[None])).all(1).any())
+        bool((maze.cell_of(ep["state"]) == maze.cell_of(g[None])).all(1).any())
         for ep, g in zip(episodes, goals, strict=True)
     ]
     return {
@@ -54,10 +55,11 @@ def main() -> None:
     torch.manual_seed(0)  # the posterior is sampled while acting
     steps = int(state["counters"]["env_steps"])
     if not ns.rings:
-        goals = np.repeat(make_env(cfg.env).eval_goals(), ns.episodes, axis=0)
+        goals = np.repeat(make_run_env(cfg).eval_goals(), ns.episodes, axis=0)
         print(json.dumps({"env_steps": steps, **goal_diagnostics(cfg, agent, goals)}))
         return
-    dist = bfs_distances(load_layout(), START_CELL)
+    maze = load_layout(cfg.pointmaze.layout)
+    dist = bfs_distances(maze, maze.start_cell)
     for d in range(int(dist.max()) + 1):
         cells = np.repeat(np.argwhere(dist == d).astype(np.float32), ns.episodes, axis=0)
         row = {"env_steps": steps, "cells_from_start": d, "goals": len(cells)}

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from peg.envs.pointmaze import HIGH, LOW, START_CELL, bfs_distances, cell_of, load_layout
+from peg.envs.pointmaze import bfs_distances, cell_of, load_layout
 from peg.report.figures import iter_episodes
 
 
@@ -48,7 +48,8 @@ def main() -> None:
     parser.add_argument("--last", type=int, default=0, help="only the last N episodes (0: all)")
     parser.add_argument("--json", type=Path, default=None)
     ns = parser.parse_args()
-    distance = bfs_distances(load_layout(), START_CELL)
+    maze = load_layout()
+    distance = bfs_distances(maze, maze.start_cell)
     rng = np.random.default_rng(0)
     rows = []
     for item in ns.runs:
@@ -57,7 +58,9 @@ def main() -> None:
         goals = goals[-ns.last :] if ns.last else goals
         if len(goals) == 0:
             raise SystemExit(f"{run}: no training episodes with a goal in its replay")
-        uniform = [spread(rng.uniform(LOW, HIGH, goals.shape), distance) for _ in range(20)]
+        uniform = [
+            spread(rng.uniform(maze.low, maze.high, goals.shape), distance) for _ in range(20)
+        ]
         cells, mean_distance = spread(goals, distance)
         rows.append(
             {

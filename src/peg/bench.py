@@ -143,10 +143,13 @@ def steps_per_second(step: Callable[[], None], steps_per_call: int, min_time: fl
     return calls * steps_per_call / elapsed
 
 
-def env_stepper(name: str, render: bool = False, seed: int = 0) -> Callable[[], None]:
-    """One random-action step of a fresh `name` env per call, resetting when an episode ends;
-    `render`: also a 64x64 `render_frame()` every step (MuJoCo state envs)."""
-    env = make_env(name)
+def env_stepper(
+    name: str, render: bool = False, seed: int = 0, **kwargs: Any
+) -> Callable[[], None]:
+    """One random-action step of a fresh `name` env (made with `kwargs`) per call, resetting
+    when an episode ends; `render`: also a 64x64 `render_frame()` every step (MuJoCo state
+    envs)."""
+    env = make_env(name, **kwargs)
     env.reset(seed=seed)
     env.action_space.seed(seed)
 
@@ -162,30 +165,35 @@ def env_stepper(name: str, render: bool = False, seed: int = 0) -> Callable[[], 
 
 def bench_env(cfg: Config, min_time: float = 2.0) -> dict[str, Any]:
     """Random-action env steps per second of `cfg.env`, single env; for a state env that can
-    render, also with one 64x64 frame per step (what a pixel variant pays)."""
+    render, also with one 64x64 frame per step (what a pixel variant pays). The env is made
+    with the config's arguments (``--pointmaze.layout``, ``--gym.kwargs``)."""
+    from peg.run.env_config import env_kwargs
+
+    kwargs = env_kwargs(cfg)
     pixel = env_info(cfg.env).obs_kind == "image"
-    env = make_env(cfg.env)
+    env = make_env(cfg.env, **kwargs)
     can_render = not pixel and hasattr(env, "render_frame")
     env.close()
     result: dict[str, Any] = {
         "env": cfg.env,
         "observation": "pixel" if pixel else "state",
-        "steps_per_s": steps_per_second(env_stepper(cfg.env), 1, min_time),
+        "steps_per_s": steps_per_second(env_stepper(cfg.env, **kwargs), 1, min_time),
     }
     if can_render:
         result["steps_per_s_with_frame"] = steps_per_second(
-            env_stepper(cfg.env, render=True), 1, min_time
+            env_stepper(cfg.env, render=True, **kwargs), 1, min_time
         )
     return result
 
 
-def random_replay(env_name: str, steps: int, seed: int = 0) -> Any:
-    """An in-memory replay of random-action episodes (at least `steps` steps)."""
+def random_replay(env_name: str, steps: int, seed: int = 0, **kwargs: Any) -> Any:
+    """An in-memory replay of random-action episodes (at least `steps` steps) of `env_name`
+    made with `kwargs` (e.g. a Point Maze ``layout``)."""
     from peg.replay import Replay
     from peg.run.driver import rollout
     from peg.run.schedules import EpisodePlan
 
-    envs = [make_env(env_name) for _ in range(8)]
+    envs = [make_env(env_name, **kwargs) for _ in range(8)]
     replay = Replay(10 * steps)
     rng = np.random.default_rng(seed)
     plans = [EpisodePlan(achiever_first=True, hand_over=True)] * len(envs)

@@ -681,6 +681,7 @@ def validate(cfg: Config) -> None:
         raise ConfigError(f"seed must be in [0, 2**32), got {cfg.seed}")
     if not cfg.logdir.strip():
         raise ConfigError("logdir must not be empty")
+    _check_env_sections(cfg)
     _check_seq_len(cfg)
     if cfg.density.bandwidth <= 0:
         raise ConfigError(f"density.bandwidth must be > 0, got {cfg.density.bandwidth}")
@@ -707,7 +708,6 @@ def validate(cfg: Config) -> None:
             f"novelty.buffer_size ({cfg.novelty.buffer_size})"
         )
     _check_picker_fits_env(cfg)
-    _check_env_sections(cfg)
 
 
 def _check_env_sections(cfg: Config) -> None:
@@ -745,7 +745,13 @@ def _check_seq_len(cfg: Config) -> None:
 
     if cfg.seq_len < 2:
         raise ConfigError(f"seq_len must be >= 2 (one transition), got {cfg.seq_len}")
-    rows = env_info(cfg.env).episode_length + 1
+    length = env_info(cfg.env).episode_length
+    if cfg.env.startswith("gym:"):
+        from peg.envs.gym_adapter import episode_length
+        from peg.run.env_config import gym_make_kwargs
+
+        length = episode_length(cfg.env, gym_make_kwargs(cfg))  # --gym.kwargs max_episode_steps
+    rows = length + 1
     if cfg.seq_len > rows:
         raise ConfigError(
             f"seq_len {cfg.seq_len} can never be sampled: episodes of {cfg.env!r} have "

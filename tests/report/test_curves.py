@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from peg.report.curves import eval_curve, plot_success
 from peg.run.logger import Logger
 
@@ -51,6 +53,13 @@ def test_logger_repairs_half_written_tail_and_keeps_it(tmp_path):
     assert (tmp_path / "metrics.jsonl.partial").read_text() == '{"step": 2, "a"\n'
 
 
+def _config(logdir, layout=None) -> None:
+    from peg.config import base_config
+    from peg.run.rundir import write_config
+
+    write_config(logdir, base_config("pointmaze", ("debug",), layout))
+
+
 def test_goal_map_shows_goals_and_reached_positions(tmp_path):
     import imageio.v3 as iio
     import numpy as np
@@ -58,6 +67,7 @@ def test_goal_map_shows_goals_and_reached_positions(tmp_path):
     from peg.replay import Replay
     from peg.report.goal_map import goals_and_reached, plot_goal_maps
 
+    _config(tmp_path)
     replay = Replay(10_000, tmp_path / "replay")
     for i in range(8):
         states = np.linspace([0, 0], [i, i], 51).astype(np.float32)
@@ -75,3 +85,25 @@ def test_goal_map_shows_goals_and_reached_positions(tmp_path):
     out = plot_goal_maps({"a": tmp_path, "b": tmp_path}, tmp_path / "map.png", windows=2)
     image = iio.imread(out)
     assert image.shape[0] > 400 and image.shape[1] > 400  # two rows, two columns of maps
+
+
+def test_goal_map_draws_the_runs_own_layout(tmp_path):
+    """A run on a layout file is drawn on that layout (its size and walls), not the shipped
+    maze; a run without one on the shipped maze."""
+    import numpy as np
+
+    from peg.envs.pointmaze import PointMazeCore, load_layout
+    from peg.report.goal_map import run_map
+
+    layout = str(Path(__file__).parents[1] / "envs" / "data" / "maze_8x6.txt")
+    custom, shipped = tmp_path / "custom", tmp_path / "shipped"
+    _config(custom, layout)
+    _config(shipped)
+    image, extent = run_map(custom)
+    maze = load_layout(layout)
+    assert (maze.width, maze.height) == (8, 6) and extent == maze.view
+    np.testing.assert_array_equal(image, PointMazeCore(maze).background(256))
+    image, extent = run_map(shipped)
+    assert extent == (-0.5, 9.5, -0.5, 9.5)
+    np.testing.assert_array_equal(image, PointMazeCore().background(256))
+    assert not np.array_equal(image, run_map(custom)[0])

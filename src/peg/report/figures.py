@@ -121,11 +121,12 @@ def iter_episodes(replay_dir: Path) -> Iterator[dict[str, np.ndarray]]:
 
 
 def labelled_episodes(
-    runs: Sequence[str], random_env: str, random_steps: int = 0
+    runs: Sequence[str], random_env: str, random_steps: int = 0, **env_kwargs: Any
 ) -> list[tuple[str, Iterator[dict[str, np.ndarray]]]]:
     """(label, episodes oldest first) for each ``LABEL=RUN_DIR`` (read from its replay
     directory) and, when `random_steps` > 0, ``"random actions"``: that many steps of uniformly
-    random actions in `random_env` from reset (the baseline of the replay benchmarks)."""
+    random actions in `random_env` (made with `env_kwargs`) from reset (the baseline of the
+    replay benchmarks)."""
     sources = []
     for item in runs:
         label, run = item.split("=", 1)
@@ -133,7 +134,9 @@ def labelled_episodes(
     if random_steps:
         from peg.bench import random_replay
 
-        sources.append(("random actions", random_replay(random_env, random_steps).episodes()))
+        sources.append(
+            ("random actions", random_replay(random_env, random_steps, **env_kwargs).episodes())
+        )
     return sources
 
 

@@ -11,8 +11,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from peg.envs.pointmaze import HIGH, LOW, PointMazeCore
 from peg.report.figures import episode_files, read_episode_file
+
+MAP_SIZE = 256
 
 
 def goals_and_reached(
@@ -41,21 +42,40 @@ def goals_and_reached(
     )
 
 
+def run_map(logdir: Path, size: int = MAP_SIZE) -> tuple[np.ndarray, tuple]:
+    """The top-down map (image, extent) of the env of the run in `logdir`, made from its saved
+    config (`GoalEnv.position_map`: a Point Maze run's own layout)."""
+    from peg.errors import RunDirError
+    from peg.run.env_config import make_run_env
+    from peg.run.rundir import load_saved_config
+
+    cfg = load_saved_config(Path(logdir))
+    if cfg is None:
+        raise RunDirError(f"{str(logdir)!r} has no config.yaml")
+    env = make_run_env(cfg)
+    try:
+        found = env.position_map(size)
+    finally:
+        env.close()
+    if found is None:
+        raise RunDirError(f"env {cfg.env!r} of {str(logdir)!r} has no x-y map")
+    return found
+
+
 def plot_goal_maps(
     runs: dict[str, Path], out: Path, windows: int = 4, max_episodes: int | None = None
 ) -> Path:
     """One row per run, one column per training-time window: goals (crosses) and final
-    positions (dots) of that window's episodes on the Point Maze map (at most `max_episodes`
-    of each run, evenly spaced)."""
-    core = PointMazeCore()
-    background = core.background(256)
+    positions (dots) of that window's episodes on the run's own map (`run_map`: its Point Maze
+    layout), at most `max_episodes` of each run, evenly spaced."""
     fig, axes = plt.subplots(
         len(runs), windows, figsize=(3 * windows, 3.1 * len(runs)), squeeze=False
     )
     for row, (label, logdir) in zip(axes, runs.items(), strict=True):
+        background, extent = run_map(logdir)
         goals, reached, index = goals_and_reached(logdir, max_episodes)
         for ax, chunk in zip(row, _windows(len(index), windows), strict=True):
-            ax.imshow(background, extent=(LOW, HIGH, LOW, HIGH))
+            ax.imshow(background, extent=extent)
             ax.scatter(*reached[chunk].T, s=6, c="tab:red", alpha=0.5, label="reached")
             ax.scatter(*goals[chunk].T, s=14, c="tab:blue", marker="x", label="goal")
             ax.set_xticks([])

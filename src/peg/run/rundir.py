@@ -161,14 +161,28 @@ def _check_same(logdir: Path, saved: Config, cfg: Config) -> None:
     `cfg.force_config`."""
     if cfg.force_config:
         return
+    from peg.run.env_config import GYM_RESOLVED
+
     changed = _changes(saved, cfg)
     if changed:
-        name, (old, new) = next(iter(changed.items()))
+        # A field the run fixed when it started follows from the flags: name a flag first.
+        resolved = {f"gym.{name}" for name in GYM_RESOLVED}
+        name = min(changed, key=lambda k: k in resolved)
+        old, new = changed[name]
         more = f" (and {len(changed) - 1} more)" if len(changed) > 1 else ""
         raise ConfigError(
-            f"config of {str(logdir)!r} differs: {name} was {old!r}, now {new!r}{more}; "
-            "use the same arguments to resume, or --force-config to override"
+            f"config of {str(logdir)!r} differs: {name} was {_short(old)}, now {_short(new)}"
+            f"{more}; use the same arguments to resume, or --force-config to override"
         )
+
+
+def _short(value: Any, most: int = 4) -> str:
+    """``repr(value)``, a sequence of more than `most` items cut to its first ones and its
+    length (a gym run's evaluation goals and bounds are long)."""
+    if isinstance(value, tuple | list) and len(value) > most:
+        head = ", ".join(repr(v) for v in value[:most])
+        return f"[{head}, ... {len(value)} values]"
+    return repr(value)
 
 
 def check_run_dir(logdir: Path, cfg: Config) -> bool:
