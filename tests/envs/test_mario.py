@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import warnings
 
 import numpy as np
 import pytest
@@ -42,7 +43,9 @@ def env():
 
 
 def test_env_checker(env):
-    check_env(env.unwrapped, skip_render_check=True)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(env.unwrapped, skip_render_check=True)
 
 
 def test_spaces_and_goal_shapes(env):
@@ -58,7 +61,7 @@ def test_spaces_and_goal_shapes(env):
 def test_argmax_is_the_discrete_action():
     assert discrete_action(one_hot(4)) == 4
     assert discrete_action(np.linspace(-1, 1, 7)) == 6
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match=r"action must have shape \(7,\), got \(2,\)"):
         discrete_action(np.zeros(2))
 
 

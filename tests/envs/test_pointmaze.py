@@ -283,13 +283,13 @@ def test_vectorised_core_equals_single_points() -> None:
 
 def test_core_rejects_bad_input() -> None:
     rng = np.random.default_rng(0)
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match=r"shape \(N, 2\), got \(3, 2\), \(2, 2\)"):
         CORE.step(np.zeros((3, 2)), np.zeros((2, 2)), rng)
     for pos in ([10.0, 0.0], [9.5, 0.0], [0.0, -0.6]):
-        with pytest.raises(ValueError):
+        with pytest.raises(ValueError, match="positions must lie in"):
             CORE.step(np.array([pos]), np.zeros((1, 2)), rng)
     for delta in ([np.nan, 0.0], [0.96, 0.0], [0.0, -1.0]):
-        with pytest.raises(ValueError):
+        with pytest.raises(ValueError, match="displacements must be finite and within"):
             CORE.step(np.zeros((1, 2)), np.array([delta]), rng)
 
 
@@ -306,11 +306,11 @@ def test_layout_walls_match_text() -> None:
 
 
 def test_parse_layout_rejects_malformed_text() -> None:
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="maze must be closed by outer walls"):
         parse_layout(LAYOUT_TEXT.replace("| S", "  S"))  # opens the outer wall
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="maze layout: the maze must be closed by outer walls"):
         parse_layout("\n".join(LAYOUT_TEXT.splitlines()[:-2]))
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="unknown cell mark 'X'"):
         parse_layout(LAYOUT_TEXT.replace(" S ", " X "))
 
 
@@ -568,7 +568,7 @@ def test_reset_goals() -> None:
     a, _ = env.reset(seed=7)
     b, _ = env.reset(seed=7, options={"goal": [1.0, 1.0]})
     np.testing.assert_array_equal(a["state"], b["state"])
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match=r"goal must be a finite vector of shape \(2,\)"):
         env.reset(options={"goal": [1.0, 2.0, 3.0]})
 
 
@@ -618,7 +618,7 @@ def test_render_modes() -> None:
     assert frame.shape == (256, 256, 3) and frame.dtype == np.uint8
     assert (frame == AGENT_COLOR).all(-1).any() and (frame == GOAL_COLOR).all(-1).any()
     assert PointMazeEnv().render() is None
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="unsupported render_mode 'human'"):
         PointMazeEnv(render_mode="human")
 
 

@@ -117,7 +117,7 @@ def test_episode_steps_and_set_goal(env: Stack3Env) -> None:
     np.testing.assert_array_equal(obs2["state"], obs["state"])
     clipped, _ = env.set_goal(np.full(14, 5.0, np.float32))
     np.testing.assert_array_equal(clipped["goal"], env.goal_high)
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match=r"goal must be a finite vector of shape \(14,\)"):
         env.set_goal(np.zeros(3))
     env.action_space.seed(0)
     space = env.observation_space["state"]

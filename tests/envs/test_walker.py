@@ -66,7 +66,7 @@ def test_episode_steps_and_set_goal(walker: WalkerEnv) -> None:
     np.testing.assert_array_equal(obs2["goal"], goal)
     clipped, _ = walker.set_goal(np.full(9, 100.0, np.float32))
     np.testing.assert_array_equal(clipped["goal"], walker.goal_high)
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match=r"goal must be a finite vector of shape \(9,\)"):
         walker.set_goal(np.zeros(3))
     walker.action_space.seed(0)
     space = walker.observation_space["state"]
