@@ -49,6 +49,35 @@ def test_an_update_reads_the_device_once_for_its_metrics(agent, batch):
     assert metrics["wm/skipped"] == 0.0 and metrics["explorer/skipped"] == 0.0
 
 
+@pytest.mark.device
+def test_an_update_never_synchronises_with_the_gpu_before_its_metrics(
+    agent, batch, device, monkeypatch
+):
+    """`HostReads` sees only Python-level reads; CUDA's own sync check sees every wait (a
+    device-to-host copy, `.nonzero()`, a synchronising kernel): under
+    `set_sync_debug_mode("error")` an update runs through to its metrics, which are copied
+    after the mode is left."""
+    if device.type != "cuda":
+        pytest.skip("a CUDA check (run with --device cuda)")
+    import peg.agent
+
+    as_floats, pending = peg.agent._as_floats, {}
+
+    def deferred(metrics):
+        pending.update(metrics)
+        return {}
+
+    agent.train_step(batch)  # the first update's lazy set-up may wait once
+    monkeypatch.setattr(peg.agent, "_as_floats", deferred)
+    torch.cuda.set_sync_debug_mode("error")
+    try:
+        agent.train_step(batch)
+    finally:
+        torch.cuda.set_sync_debug_mode("default")
+    metrics = as_floats(pending)
+    assert metrics["wm/skipped"] == 0.0 and metrics["explorer/skipped"] == 0.0
+
+
 def _net_and_data(device: torch.device) -> tuple[torch.nn.Module, torch.Tensor]:
     torch.manual_seed(0)
     net = torch.nn.Sequential(torch.nn.Linear(4, 8), torch.nn.ELU(), torch.nn.Linear(8, 1))
