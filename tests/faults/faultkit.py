@@ -140,14 +140,16 @@ class Run:
 def check_run_dir(logdir: Path) -> dict:
     """What must hold in a run directory at any moment, even right after a SIGKILL.
 
-    Returns what it saw (episode hashes, complete metrics lines) for the no-data-lost check.
+    Returns what it saw (each episode's content hash, inode and mtime; the complete metrics
+    lines) for `lost_data`.
     """
     logdir = Path(logdir)
     files = episode_files(logdir)
     corrupt = sorted((logdir / "replay").glob("ep-*.npz.corrupt"))
     indices = sorted([episode_index(p) for p in files + corrupt])
     assert indices == list(range(len(indices))), f"episode indices have a gap or repeat: {indices}"
-    hashes = {p.name: content_hash(p) for p in files}  # every visible file loads
+    # Every visible file loads. The inode and mtime tell a file rewritten with the same arrays.
+    episodes = {p.name: (content_hash(p), p.stat().st_ino, p.stat().st_mtime_ns) for p in files}
     ckpts = sorted((logdir / "checkpoints").glob("ckpt-*.pt"))
     if ckpts:
         import torch
@@ -162,23 +164,30 @@ def check_run_dir(logdir: Path) -> dict:
         lines = [ln for ln in metrics.read_text().splitlines(keepends=True) if ln.endswith("\n")]
         for ln in lines:
             json.loads(ln)
-    return {"episodes": hashes, "metrics_lines": lines}
+    return {"episodes": episodes, "metrics_lines": lines}
 
 
-def check_nothing_lost(before: dict, logdir: Path) -> None:
-    """Every episode file seen earlier is still there, byte for byte the same arrays; every
-    complete metrics line seen earlier is in metrics.jsonl or set aside in metrics.jsonl.cut."""
+def lost_data(before: dict, logdir: Path) -> list[str]:
+    """What of `before` (from `check_run_dir`) is lost now, one line each: an episode file
+    missing, holding other arrays, or written again (another inode or mtime, even with the
+    same arrays); a complete metrics line neither in metrics.jsonl nor set aside in
+    metrics.jsonl.cut."""
     logdir = Path(logdir)
-    for name, digest in before["episodes"].items():
+    lost = []
+    for name, (digest, inode, mtime) in before["episodes"].items():
         path = logdir / "replay" / name
-        assert path.exists(), f"episode {name} was lost"
-        assert content_hash(path) == digest, f"episode {name} changed"
+        if not path.exists():
+            lost.append(f"episode {name} is gone")
+        elif content_hash(path) != digest:
+            lost.append(f"episode {name} holds other arrays")
+        elif (path.stat().st_ino, path.stat().st_mtime_ns) != (inode, mtime):
+            lost.append(f"episode {name} was written again")
     kept = set((logdir / "metrics.jsonl").read_text().splitlines(keepends=True))
     cut = logdir / "metrics.jsonl.cut"
     if cut.exists():
         kept |= set(cut.read_text().splitlines(keepends=True))
-    lost = [ln for ln in before["metrics_lines"] if ln not in kept]
-    assert not lost, f"{len(lost)} metrics lines were lost"
+    lost += [f"metrics line lost: {ln.strip()}" for ln in before["metrics_lines"] if ln not in kept]
+    return lost
 
 
 def check_finished_run(logdir: Path, steps: int) -> None:

@@ -14,10 +14,10 @@ from faultkit import (
     TALLY,
     Run,
     check_finished_run,
-    check_nothing_lost,
     check_run_dir,
     episode_arrays,
     episode_files,
+    lost_data,
     peg,
     stable,
     train_args,
@@ -48,6 +48,7 @@ def test_sigkill_at_random_moments_loses_nothing(tmp_path):
     args = train_args(logdir, KILL_STEPS)
     rng = random.Random(20240917)
     seen = {"episodes": {}, "metrics_lines": []}
+    lost, newer_kills = [], 0
     for phase, most, pause in KILLS:
         point = "collect" if phase == "anytime" else phase
         run = Run(args, pause=f"{point}:{pause}")
@@ -63,7 +64,7 @@ def test_sigkill_at_random_moments_loses_nothing(tmp_path):
             # The kill landed inside the write window: the temp file is there, not yet renamed.
             assert list(logdir.glob(TEMP_OF[phase])), f"no temp file after a kill at {phase}"
         now = check_run_dir(logdir)
-        check_nothing_lost(seen, logdir)
+        lost += lost_data(seen, logdir)
         TALLY["episode files re-checked intact after a kill"] += len(seen["episodes"])
         TALLY["metrics lines re-checked kept after a kill"] += len(seen["metrics_lines"])
         seen = {
@@ -75,16 +76,19 @@ def test_sigkill_at_random_moments_loses_nothing(tmp_path):
         ckpts = sorted((logdir / "checkpoints").glob("ckpt-*.pt"))
         episodes = len(episode_files(logdir))
         saved = torch.load(ckpts[-1], weights_only=False)["counters"]["episodes"] if ckpts else 0
-        if episodes > saved:
-            TALLY["sigkill with episodes newer than the checkpoint"] += 1
+        newer_kills += episodes > saved
     out = peg(*args)
+    lost += lost_data(seen, logdir)
+    TALLY["data lost"] += len(lost)
+    assert not lost, "\n".join(lost)
     assert out.returncode == 0, out.stderr
     check_finished_run(logdir, KILL_STEPS)
-    check_nothing_lost(seen, logdir)
+    # The resumes that must keep, and continue after, episodes the checkpoint does not know.
+    assert newer_kills > 0, "no kill left episodes newer than the checkpoint"
+    TALLY["sigkill with episodes newer than the checkpoint"] += newer_kills
     TALLY["episode files re-checked intact after a kill"] += len(seen["episodes"])
     TALLY["metrics lines re-checked kept after a kill"] += len(seen["metrics_lines"])
     TALLY["episodes on disk after the kill test (all checked)"] += len(episode_files(logdir))
-    TALLY["data lost"] += 0  # every check above asserts it
 
 
 def test_sigterm_and_sigint_save_and_resume_exactly(reference_run, tmp_path):
