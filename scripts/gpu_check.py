@@ -44,7 +44,8 @@ class Plan:
 
     def __init__(self, smoke: bool) -> None:
         self.budget = 110 if smoke else 470
-        # (preset, precision, compile) of each bench run, eager ones first; the smoke run keeps
+        # (preset, precision, compile) of each bench run: the eager ones first (seconds each),
+        # the paper's sizes and bf16 (what a GPU run uses) first within each; the smoke run keeps
         # one of each kind.
         self.bench_configs = (
             [("debug", "fp32", False), ("debug", "bf16", True)]
@@ -52,8 +53,8 @@ class Plan:
             else [
                 (preset, precision, compile_)
                 for compile_ in (False, True)
-                for preset in ("cpu", "paper")
-                for precision in ("fp32", "bf16")
+                for preset in ("paper", "cpu")
+                for precision in ("bf16", "fp32")
             ]
         )
         self.train_preset = "debug" if smoke else "paper"

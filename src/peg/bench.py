@@ -19,8 +19,13 @@ from peg.device import pick_device, resolve_precision
 from peg.envs.registry import env_info, make_env
 
 
-def matmul_rate(device: torch.device, precision: str, size: int = 1024, repeats: int = 10) -> float:
-    """Measured FLOP/s of square matrix products at `precision` (median of `repeats`)."""
+def matmul_rate(
+    device: torch.device, precision: str, size: int | None = None, repeats: int = 10
+) -> float:
+    """Measured FLOP/s of square matrix products at `precision` (median of `repeats`). Default
+    size 1024 on CPU, 8192 on a GPU: a 1024 product takes microseconds there, so the host
+    timer would measure the launch and the synchronisation instead."""
+    size = size or (8192 if device.type == "cuda" else 1024)
     dtype = torch.bfloat16 if precision == "bf16" else torch.float32
     a = torch.randn(size, size, device=device, dtype=dtype)
     b = torch.randn(size, size, device=device, dtype=dtype)
