@@ -4,7 +4,6 @@ gymnasium-robotics' Point Maze and Ant Maze through the CLI."""
 from __future__ import annotations
 
 import json
-import subprocess
 import sys
 from pathlib import Path
 
@@ -98,36 +97,36 @@ def test_missing_robotics_extra_names_the_pip_line(monkeypatch, capsys) -> None:
     assert "pip install 'peg[robotics]'" in capsys.readouterr().err
 
 
-def _peg(*args: str) -> subprocess.CompletedProcess:
-    env = {"MUJOCO_GL": "egl", "PYTHONWARNINGS": "ignore", "PATH": "/usr/bin:/bin"}
-    return subprocess.run(
-        [sys.executable, "-m", "peg.cli", *args],
-        capture_output=True, text=True, timeout=600, env=env,
-    )  # fmt: skip
+def _last_json(capsys) -> dict:
+    return json.loads(capsys.readouterr().out.splitlines()[-1])
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("gid", ["PointMaze_UMaze-v3", "AntMaze_UMaze-v5"])
-def test_robotics_env_trains_evaluates_and_resumes(gid: str, tmp_path: Path) -> None:
+def test_robotics_envs_train_evaluate_and_resume(tmp_path: Path, capsys) -> None:
+    """Through the CLI (in this process: one import of torch and MuJoCo for both envs), short
+    episodes (``--gym.kwargs max_episode_steps``) and a short prefill."""
     pytest.importorskip("gymnasium_robotics")
-    run = tmp_path / "run"
-    train = ["train", "--env", f"gym:{gid}", "--preset", "debug", "--device", "cpu"]
-    train += ["--gym.kwargs", "max_episode_steps=50", "--gym.eval-goals", "2"]
-    train += ["--logdir", str(run), "--no-progress"]
-    first = _peg(*train, "--steps", "200")
-    assert first.returncode == 0, first.stderr
-    saved = yaml.safe_load((run / "config.yaml").read_text())["gym"]
-    assert len(saved["eval_goal_values"]) == 4 and len(saved["goal_low"]) == 2
-    again = _peg(*train, "--steps", "300")
-    assert again.returncode == 0, again.stderr
-    assert json.loads(again.stdout.splitlines()[-1])["env_steps"] == 300
-    resumed = yaml.safe_load((run / "config.yaml").read_text())["gym"]
-    assert resumed == saved  # the same bounds and evaluation goals on resume
-    result = _peg("eval", "--logdir", str(run))
-    assert result.returncode == 0, result.stderr
-    assert len(json.loads(result.stdout.splitlines()[-1])["goals"]) == 2
-    bad = _peg("train", "--env", "gym:CartPole-v1", "--preset", "debug", "--logdir", str(run))
-    assert bad.returncode == 2 and "not a Dict with keys" in bad.stderr
+    for gid in ("PointMaze_UMaze-v3", "AntMaze_UMaze-v5"):
+        run = tmp_path / gid
+        train = ["train", "--env", f"gym:{gid}", "--preset", "debug", "--device", "cpu"]
+        train += ["--gym.kwargs", "max_episode_steps=20", "--gym.eval-goals", "2"]
+        train += ["--prefill", "40", "--eval-every", "40", "--logdir", str(run), "--no-progress"]
+        assert main([*train, "--steps", "60"]) == 0, gid
+        saved = yaml.safe_load((run / "config.yaml").read_text())["gym"]
+        assert len(saved["eval_goal_values"]) == 4 and len(saved["goal_low"]) == 2
+        capsys.readouterr()
+        assert main([*train, "--steps", "80"]) == 0, gid
+        assert _last_json(capsys)["env_steps"] == 80
+        resumed = yaml.safe_load((run / "config.yaml").read_text())["gym"]
+        assert resumed == saved  # the same bounds and evaluation goals on resume
+        assert main(["eval", "--logdir", str(run)]) == 0, gid
+        assert len(_last_json(capsys)["goals"]) == 2
+    # Another number of evaluation goals is refused on resume, naming the flag, in one line.
+    assert main([*train, "--steps", "80", "--gym.eval-goals", "3"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "gym.eval_goals was 2, now 3 (and 1 more)" in err and len(err) < 300, err
+    assert main(["report", str(run)]) == 0
+    assert (run / "report" / "report.html").is_file()
 
 
 def test_robotics_env_passes_the_env_checker() -> None:
