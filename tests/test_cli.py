@@ -106,7 +106,9 @@ def test_eval_precision_override(trained_run):
     assert out.returncode == 0, out.stderr
     assert json.loads(out.stdout)["precision"] == "fp32"
     bad = peg("eval", "--logdir", str(logdir), "--precision", "fp64")
-    assert bad.returncode != 0 and "fp64" in bad.stderr and "bf16" in bad.stderr
+    assert bad.returncode == 2, bad.stderr
+    (line,) = bad.stderr.strip().splitlines()  # one line, no traceback
+    assert line.startswith("peg: error:") and "fp64" in line and "bf16" in line, line
 
 
 @pytest.mark.slow
@@ -135,8 +137,15 @@ def test_eval_is_reproducible_whatever_the_global_rng(trained_run, monkeypatch):
 
 
 def test_envs_lists_every_environment():
+    from peg.envs.registry import describe_envs
+
     out = peg("envs")
-    assert out.returncode == 0
-    for name in ("pointmaze", "pointmaze-pixel"):
-        assert name in out.stdout
-    assert "Box(-1.0, 1.0, (2,), float32)" in out.stdout
+    assert out.returncode == 0, out.stderr
+    # The table's rows (between its box-drawing rules), one per registered env, in order.
+    rows = [[c.strip() for c in ln.split("│")[1:-1]] for ln in out.stdout.splitlines()]
+    rows = [r for r in rows if r]
+    want = describe_envs()
+    assert len(want) >= 7
+    assert [r[0] for r in rows] == [e["name"] for e in want]
+    for row, env in zip(rows, want, strict=True):
+        assert row[2] == env["action_space"] and row[3] == str(env["episode_length"]), row
