@@ -79,11 +79,12 @@ MUTANTS = [
         (KILL,),
     ),
     Mutant(
-        "eval-precision-unchecked",
+        "eval-precision-traceback",  # fp64 ends in a KeyError traceback, exit 1
         "src/peg/cli.py",
         '        choices=("auto", "fp32", "bf16"),\n        default=None,\n'
         '        help="act at this precision instead of the run\'s",',
-        '        default=None,\n        help="act at this precision instead of the run\'s",',
+        '        type=lambda p: {"auto": p, "fp32": p, "bf16": p}[p],\n        default=None,\n'
+        '        help="act at this precision instead of the run\'s",',
         ("tests/test_cli.py::test_eval_precision_override",),
     ),
     Mutant(
