@@ -21,6 +21,7 @@ import numpy as np
 
 from peg.replay import Replay
 from peg.run.logger import read_metrics
+from peg.run.rundir import LOCK_NAME
 
 PEG = [sys.executable, "-m", "peg.cli"]
 # The run the subprocess tests use: the debug preset, 600 env steps = 12 episodes of 50.
@@ -51,10 +52,11 @@ def peg(*args: str, timeout: float = 300, **extra_env: str) -> subprocess.Comple
 
 
 def tree_digest(root: Path) -> dict[str, str]:
+    """Hashes of every file under `root` but the lock file (it holds the last trainer's pid)."""
     return {
         str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
         for p in sorted(Path(root).rglob("*"))
-        if p.is_file()
+        if p.is_file() and p.name != LOCK_NAME
     }
 
 

@@ -29,6 +29,10 @@ def _cases(tmp: Path, run: Path) -> list[tuple[list[str], str]]:
         locked.mkdir(exist_ok=True)
         locked.chmod(0o500)
     train = ["train", "--preset", "debug", "--logdir", str(run)]
+    binary = tmp / "binary.yaml"
+    binary.write_bytes(b"\x00\xff\xfe\x80 not text")
+    spec = tmp / "sweep.yaml"
+    spec.write_text("base: {preset: [debug], steps: 100}\nseeds: [0]\n")
     cases = [
         # names
         (["train", "--env", "nope"], "unknown env 'nope'; valid choices: pointmaze"),
@@ -100,6 +104,28 @@ def _cases(tmp: Path, run: Path) -> list[tuple[list[str], str]]:
         (["envs", "--all"], "peg envs: unrecognized arguments: --all"),
         (["bench", "nope"], "argument what: invalid choice: 'nope'"),
         (["bench", "update", "--repeats", "0"], "--repeats must be a positive integer, got 0"),
+        # issue 25: seeds out of range, files where directories go, non-finite floats
+        (["eval", "--logdir", str(run), "--seed", "-1"], "--seed must be in [0, 2**32), got -1"),
+        (["eval", "--logdir", str(run), "--seed", str(2**70)], "--seed must be in [0, 2**32)"),
+        (["figures", "--logdir", str(run), "--seed", "-1"], "--seed must be in [0, 2**32)"),
+        (["sweep", str(binary)], "binary.yaml is not a text file, so not a sweep file"),
+        (["sweep", str(spec), "--dir", str(a_file)], f"sweep directory '{a_file}' exists and"),
+        (["report", str(run), "--out", str(a_file)], f"--out '{a_file}' exists and is not a"),
+        (["report", str(run), "--out", str(a_file / "r")], "which is a file"),
+        (["report", str(run), "--out", str(locked / "r")], "is not writable"),
+        ([*train, "--model.lr", "inf"], "model.lr must be a finite number, got inf"),
+        ([*train, "--behavior.td-negative-factor", "nan"], "behavior.td_negative_factor must be"),
+        ([*train, "--model.free-nats", "nan"], "model.free_nats must be a finite number, got nan"),
+        ([*train, "--behavior.actor-entropy", "nan"], "behavior.actor_entropy must be a finite"),
+        ([*train, "--go-explore.subgoal-threshold", "nan"], "go_explore.subgoal_threshold must"),
+        ([*train, "--model.grad-clip", "inf"], "model.grad_clip must be a finite number"),
+        ([*train, "--planner.init-std", "inf"], "planner.init_std must be a finite number"),
+        ([*train, "--model.weight-decay", "nan"], "model.weight_decay must be a finite number"),
+        ([*train, "--go-explore.subgoal-threshold", "-1"], "go_explore.subgoal_threshold must be"),
+        (
+            ["train", "--preset", "debug", "--logdir", str(run / "replay")],
+            f"is inside the run directory '{run.resolve()}'",
+        ),
     ]
     if not torch.cuda.is_available():
         cases.append(([*train, "--device", "cuda"], "device 'cuda' requested but no CUDA"))
@@ -124,6 +150,13 @@ def test_bad_input_table(reference_run, tmp_path, capsys):
         _one_clear_line(err, expected, args)
         assert tree_digest(reference_run) == before, args
     TALLY["bad inputs"] += len(cases)
+
+
+def test_no_command_prints_the_usage_to_stderr(capsys):
+    assert main([]) == 2
+    out, err = capsys.readouterr()
+    assert not out and err.startswith("usage: peg COMMAND")
+    TALLY["bad inputs"] += 1
 
 
 @pytest.mark.parametrize(

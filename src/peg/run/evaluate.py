@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import logging
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -16,8 +15,6 @@ from peg.envs.base import GoalEnv
 from peg.run.driver import rollout
 from peg.run.env_config import make_run_env
 from peg.run.schedules import EpisodePlan
-
-log = logging.getLogger(__name__)
 
 ACHIEVER_ONLY = EpisodePlan(achiever_first=True, hand_over=False)
 
@@ -74,24 +71,15 @@ def load_run(logdir: Path, precision: str | None = None) -> tuple[Config, Agent,
     from peg.device import pick_device, resolve_precision
     from peg.errors import RunDirError
     from peg.run.checkpoint import Checkpointer
-    from peg.run.rundir import DamagedConfigError, checkpoint_config, load_saved_config
+    from peg.run.rundir import load_saved_config
 
-    checkpoints = Checkpointer(Path(logdir) / "checkpoints")
-    state = None
-    try:
-        cfg = load_saved_config(logdir)
-    except DamagedConfigError as e:
-        state = checkpoints.load_latest(map_location="cpu")
-        cfg = None if state is None else checkpoint_config(state)
-        if cfg is None:
-            raise RunDirError(f"{e}, and no checkpoint holds a copy of the config") from e
-        log.warning("%s; using the checkpoint's copy (peg train rebuilds it)", e)
+    cfg = load_saved_config(logdir)
     if cfg is None:
         raise RunDirError(f"{str(logdir)!r} is not a run directory (no config.yaml)")
     device = pick_device(cfg.device)
     spec = obs_spec(make_run_env(cfg))
     agent = Agent(spec, cfg, device, resolve_precision(precision or cfg.precision, device))
-    state = state or checkpoints.load_latest(map_location=device)
+    state = Checkpointer(Path(logdir) / "checkpoints").load_latest(map_location=device)
     if state is None:
         raise RunDirError(f"{str(logdir)!r} has no loadable checkpoint yet")
     agent.load_full_state(state["agent"])

@@ -88,9 +88,19 @@ def _parse(path: Path, data: Any) -> Config:
 
 def load_saved_config(logdir: Path) -> Config | None:
     """The config saved in a run directory, or None for a new run (of any revision: reading
-    an older run's config, e.g. for `peg eval`, is allowed). Raises DamagedConfigError where
-    config.yaml was cut short."""
-    saved = _read_saved(logdir)
+    an older run's config, e.g. for `peg eval`, is allowed). Where config.yaml was cut short,
+    the newest checkpoint's copy, with a warning (`peg train` rebuilds the file)."""
+    try:
+        saved = _read_saved(logdir)
+    except DamagedConfigError as e:
+        from peg.run.checkpoint import Checkpointer
+
+        state = Checkpointer(Path(logdir) / "checkpoints").load_latest(map_location="cpu")
+        copy = None if state is None else checkpoint_config(state)
+        if copy is None:
+            raise RunDirError(f"{e}, and no checkpoint holds a copy of the config") from e
+        log.warning("%s; using the checkpoint's copy (peg train rebuilds it)", e)
+        return copy
     return None if saved is None else _parse(saved[0], saved[1])
 
 
