@@ -26,7 +26,9 @@ Extra ``gymnasium.make`` arguments pass through ``make_kwargs``.
 
 from __future__ import annotations
 
+import contextlib
 import importlib
+import io
 from functools import cache
 from typing import Any
 
@@ -68,7 +70,10 @@ def gym_spec(name: str) -> gym.envs.registration.EnvSpec:
     except gym.error.Error:
         pass
     try:
-        robotics = importlib.import_module("gymnasium_robotics")
+        # Its import prints a version notice (farama_notifications) to stderr: one line more
+        # on every run and before every one-line error.
+        with contextlib.redirect_stderr(io.StringIO()):
+            robotics = importlib.import_module("gymnasium_robotics")
     except ImportError:
         raise UnknownNameError(
             f"unknown gymnasium env id {gid!r} (gymnasium-robotics, whose envs register on "
