@@ -37,6 +37,7 @@ from typing import Any
 
 ROOT = Path(__file__).resolve().parent.parent
 FILE_LIMIT = 16 * 2**20  # the largest file the GPU machine sends back
+FINISH_S = 3  # seconds kept for stopping the last part and writing the summary
 
 
 class Plan:
@@ -82,6 +83,7 @@ class Check:
         self.deadline = self.start + self.plan.budget
         self.work = Path(tempfile.mkdtemp(prefix="peg-gpu-check-"))
         self.log = open(out / "log.txt", "w")  # noqa: SIM115 (open for the whole run)
+        self.children: list[subprocess.Popen] = []
         self.env = {
             **os.environ,
             "PYTHONPATH": os.pathsep.join([str(ROOT / "src"), str(self.work / "site")]),
@@ -100,7 +102,8 @@ class Check:
         }
 
     def left(self) -> float:
-        return self.deadline - time.monotonic()
+        """Seconds of the budget left for parts (the summary's few seconds kept)."""
+        return self.deadline - FINISH_S - time.monotonic()
 
     def note(self, text: str) -> None:
         line = f"[gpu_check {time.monotonic() - self.start:6.1f} s] {text}"
@@ -124,8 +127,10 @@ class Check:
         the limit (a clean stop), and is killed at the limit."""
         avail = self.left() - reserve
         if avail < need:
-            self.note(f"{name}: skipped ({avail:.0f} s left for it, needs {need:.0f} s)")
-            return {"status": "skipped", "note": f"{avail:.0f} s left, needs {need:.0f} s"}
+            note = f"{max(self.left(), 0):.0f} s of the budget left"
+            note += f" ({reserve:.0f} s of it kept for later parts)" if reserve else ""
+            self.note(f"{name}: skipped: {note}, needs {need:.0f} s")
+            return {"status": "skipped", "note": f"{note}, needs {need:.0f} s"}
         timeout = min(limit, avail)
         shown = ["<script>" if "\n" in a else a for a in cmd]
         self.note(f"{name}: {' '.join(shown)} (limit {timeout:.0f} s)")
@@ -143,10 +148,14 @@ class Check:
         except OSError as e:
             self.note(f"{name}: could not start: {e}")
             return {"status": "failed", "note": str(e)}
+        self.children.append(proc)
         status = "ok"
         try:
             first = timeout - grace if stop_signal is not None else timeout
             output, _ = proc.communicate(timeout=max(first, 1.0))
+        except Stopped:
+            _kill(proc)
+            raise
         except subprocess.TimeoutExpired:
             if stop_signal is not None:
                 proc.send_signal(stop_signal)
@@ -158,7 +167,7 @@ class Check:
             else:
                 status = "timeout"
             if status == "timeout":
-                os.killpg(proc.pid, signal.SIGKILL)
+                _kill(proc)
                 output, _ = proc.communicate()
         wall = time.monotonic() - started
         # A process the stop signal met while it was exiting ends with that signal.
@@ -220,6 +229,7 @@ class Check:
                 stderr=subprocess.STDOUT,
                 start_new_session=True,
             )
+            self.children.append(proc)
             jobs.append((name, proc, time.monotonic()))
         return jobs
 
@@ -231,7 +241,7 @@ class Check:
                 proc.wait(timeout=max(until - time.monotonic(), 0.1))
                 status = "ok" if proc.returncode == 0 else f"failed (rc {proc.returncode})"
             except subprocess.TimeoutExpired:
-                os.killpg(proc.pid, signal.SIGKILL)
+                _kill(proc)
                 proc.wait()
                 status = "stopped unfinished"
             done[name] = {"status": status, "wall_s": round(time.monotonic() - started, 1)}
@@ -255,12 +265,15 @@ class Check:
         started = time.monotonic()
         warm = self.start_warm()
         r = self.run("tests", [*cmd, *files], limit=self.plan.tests_limit, need=20)
-        self.end_warm(warm, until=max(time.monotonic(), started + self.plan.tests_limit))
+        # The compiles may go on after the tests, within the tests' limit and the budget.
+        budget_end = time.monotonic() + self.left() - self._after_bench()
+        until = min(started + self.plan.tests_limit, budget_end)
+        self.end_warm(warm, until=max(time.monotonic(), until))
         self.summary["parts"]["tests"] = _brief(r) | {"files": files} | _junit(xml)
 
     def bench(self) -> None:
         rows, parts = [], []
-        reserve = self.plan.train_need + self.plan.pack_reserve
+        reserve = self._after_bench()
         for preset, precision, compile_ in self.plan.bench_configs:
             limit = self.plan.compile_limit if compile_ else self.plan.eager_limit
             need = self.plan.compile_need if compile_ else self.plan.eager_need
@@ -318,6 +331,10 @@ class Check:
 
     # Helpers.
 
+    def _after_bench(self) -> float:
+        """Seconds kept for the training and packing."""
+        return self.plan.train_need + self.plan.pack_reserve
+
     def _bench_cmd(self, preset: str, precision: str, compile_: bool) -> list[str]:
         cmd = [sys.executable, "-m", "peg.cli", "bench", "update", "--json", "--env", "pointmaze"]
         cmd += ["--preset", preset, "--precision", precision, "--device", self.device]
@@ -330,6 +347,8 @@ class Check:
         return self.env
 
     def finish(self) -> int:
+        for proc in self.children:
+            _kill(proc)
         parts = self.summary["parts"]
         failed = sorted(
             name
@@ -391,6 +410,20 @@ device = pick_device(sys.argv[1])
 out |= {"peg_device": str(device), "peg_auto_precision": resolve_precision("auto", device)}
 print(json.dumps(out))
 """
+
+
+class Stopped(Exception):
+    """SIGTERM or SIGINT reached this script: it stops its parts and writes the summary."""
+
+
+def _stop(signum: int, _frame: Any) -> None:
+    raise Stopped(f"stopped by {signal.Signals(signum).name}")
+
+
+def _kill(proc: subprocess.Popen) -> None:
+    """SIGKILL to a child's process group (each child runs in a session of its own)."""
+    if proc.poll() is None:
+        os.killpg(proc.pid, signal.SIGKILL)
 
 
 def _brief(r: dict[str, Any]) -> dict[str, Any]:
@@ -469,6 +502,8 @@ def main() -> int:
     out = Path(ns.out)
     out.mkdir(parents=True, exist_ok=True)
     check = Check(out, ns.device, ns.smoke, ns.budget)
+    for signum in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(signum, _stop)
     for name, part in (
         ("wheels", check.wheels),
         ("info", check.info),
@@ -478,9 +513,15 @@ def main() -> int:
     ):
         try:
             part()
+        except Stopped as e:
+            check.note(f"{name}: {e}; no further part runs")
+            check.summary["parts"][f"{name}_error"] = {"status": "failed", "note": str(e)}
+            break
         except Exception as e:  # a bug here must still leave the summary
             check.note(f"{name}: {e!r}")
             check.summary["parts"][f"{name}_error"] = {"status": "failed", "note": repr(e)}
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     return check.finish()
 
 
