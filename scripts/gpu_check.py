@@ -170,8 +170,9 @@ class Check:
                 _kill(proc)
                 output, _ = proc.communicate()
         wall = time.monotonic() - started
-        # A process the stop signal met while it was exiting ends with that signal.
-        stopped_rc = (0, -stop_signal) if status == "stopped" and stop_signal else (0,)
+        # peg stops by the signal with 0; met before training's handler or while exiting, it
+        # ends with 130 (peg's KeyboardInterrupt) or the signal itself: nothing is lost.
+        stopped_rc = (0, 130, -stop_signal) if status == "stopped" and stop_signal else (0,)
         if status != "timeout" and proc.returncode not in stopped_rc:
             status = "failed"
         self.log.write(f"===== {name} (rc {proc.returncode}, {wall:.1f} s, {status})\n{output}\n")
