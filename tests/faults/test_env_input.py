@@ -70,6 +70,10 @@ def _cases(tmp: Path) -> list[tuple[list[str], str]]:
         ([*gym_env, "gym:PegFaultNoAchievedGoal-v0"], "observation dict lacks 'achieved_goal'"),
         ([*gym_env, "gym:PegFaultNeedsExtra-v0"], "needs a package that is not installed"),
         ([*gym_env, "gym:CartPole-v1", "--gym.kwargs", "no-equals"], "is not key=value"),
+        (
+            [*gym_env, "gym:CartPole-v1", "--gym.kwargs", "max_episode_steps=5"],
+            "seq_len 10 can never be sampled: episodes of 'gym:CartPole-v1' have 6 rows",
+        ),
         (["--preset", "debug", "--pointmaze.layout", ragged], "ragged layout"),
         (["--preset", "debug", "--pointmaze.layout", no_start], "needs exactly one start cell"),
         (["--preset", "debug", "--pointmaze.layout", unreachable], "is unreachable from 'S'"),
