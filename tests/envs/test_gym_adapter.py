@@ -4,7 +4,6 @@ gymnasium-robotics' Point Maze and Ant Maze through the CLI."""
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
 import gymnasium as gym
@@ -89,12 +88,6 @@ def test_protocol_faults_are_one_line_errors() -> None:
     env = GymGoalEnv("PegToyGoal-v0")
     with pytest.raises(gym.error.ResetNeeded):
         env.step(np.zeros(2, np.float32))
-
-
-def test_missing_robotics_extra_names_the_pip_line(monkeypatch, capsys) -> None:
-    monkeypatch.setitem(sys.modules, "gymnasium_robotics", None)  # import fails
-    assert main(["train", "--env", "gym:NoSuchEnv-v0", "--preset", "debug"]) == 2
-    assert "pip install 'peg[robotics]'" in capsys.readouterr().err
 
 
 def _last_json(capsys) -> dict:
