@@ -24,6 +24,7 @@ from peg.envs.stack3 import (
     start_state,
 )
 from peg.envs.stack3_goals import GOAL_GROUPS, PICK_POINT
+from peg.errors import GoalError
 from peg.run.logger import read_metrics
 
 NAMES = ("stack3", "stack3-pixel")
@@ -115,8 +116,10 @@ def test_episode_steps_and_set_goal(env: Stack3Env) -> None:
     goal = env.eval_goals()[4]
     obs2, _ = env.set_goal(goal)
     np.testing.assert_array_equal(obs2["state"], obs["state"])
-    clipped, _ = env.set_goal(np.full(14, 5.0, np.float32))
-    np.testing.assert_array_equal(clipped["goal"], env.goal_high)
+    with pytest.raises(GoalError, match=r"outside the goal bounds in dimension 0: 5.0 not in"):
+        env.set_goal(np.full(14, 5.0, np.float32))
+    edge, _ = env.set_goal(env.goal_high)  # the bounds themselves are goals
+    np.testing.assert_array_equal(edge["goal"], env.goal_high)
     with pytest.raises(ValueError, match=r"goal must be a finite vector of shape \(14,\)"):
         env.set_goal(np.zeros(3))
     env.action_space.seed(0)

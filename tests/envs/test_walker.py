@@ -14,6 +14,7 @@ from gymnasium.utils.env_checker import check_env
 from peg.config import base_config
 from peg.envs.registry import env_info, make_env
 from peg.envs.walker import STAND_POSE, WalkerEnv
+from peg.errors import GoalError
 from peg.run.logger import read_metrics
 
 
@@ -64,8 +65,10 @@ def test_episode_steps_and_set_goal(walker: WalkerEnv) -> None:
     obs2, _ = walker.set_goal(goal)
     np.testing.assert_array_equal(obs2["state"], obs["state"])
     np.testing.assert_array_equal(obs2["goal"], goal)
-    clipped, _ = walker.set_goal(np.full(9, 100.0, np.float32))
-    np.testing.assert_array_equal(clipped["goal"], walker.goal_high)
+    with pytest.raises(GoalError, match=r"outside the goal bounds in dimension 0: 100.0 not in"):
+        walker.set_goal(np.full(9, 100.0, np.float32))
+    edge, _ = walker.set_goal(walker.goal_high)  # the bounds themselves are goals
+    np.testing.assert_array_equal(edge["goal"], walker.goal_high)
     with pytest.raises(ValueError, match=r"goal must be a finite vector of shape \(9,\)"):
         walker.set_goal(np.zeros(3))
     walker.action_space.seed(0)
