@@ -1,0 +1,99 @@
+"""Append reproduction rows while long runs train: one evaluation per milestone of env steps.
+
+    python benchmarks/reproduction_watch.py RUN [RUN ...] [--every 50000] [--episodes 5]
+        [--csv docs/results/reproduction.csv] [--results docs/results --readme README.md]
+
+Every --poll seconds, for each run: when its latest checkpoint has reached a multiple M of
+--every env steps and the table has no `peg` row of that run (env, method, seed) in
+[M, M + every), the checkpoint is evaluated with --episodes per goal and its row appended (the
+row states the checkpoint's own env steps, at most one checkpoint interval past M). After an
+append the results index (docs/results/README.md and the README's table) is regenerated, so
+the tree stays consistent with the data. Exits once no trainer writes any of the runs and every
+milestone reached has its row. Only reads the run directories.
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import time
+from pathlib import Path
+
+from peg.report.index import write_index
+from peg.report.reproduction import append_row, measure_row, read_rows
+from peg.run.checkpoint import Checkpointer
+
+
+def checkpoint_steps(run: Path) -> int | None:
+    """Env steps of the run's latest checkpoint (None before the first)."""
+    state = Checkpointer(run / "checkpoints").load_latest(map_location="cpu")
+    return None if state is None else int(state["counters"]["env_steps"])
+
+
+def has_row(rows: list[dict[str, str]], like: dict[str, str], low: int, high: int) -> bool:
+    """Whether a `peg` row of the same env, method and seed lies in [low, high)."""
+    return any(
+        r["source"] == "peg"
+        and all(r[k] == like[k] for k in ("env", "method", "seed"))
+        and low <= int(r["env_steps"]) < high
+        for r in rows
+    )
+
+
+def trainer_alive(run: Path) -> bool:
+    """Whether a `peg train` process writes this run directory."""
+    pattern = f"peg train .*--logdir {run}( |$)"
+    return subprocess.run(["pgrep", "-f", pattern], capture_output=True).returncode == 0
+
+
+def watch_once(run: Path, ns: argparse.Namespace) -> bool:
+    """Evaluate the run's latest checkpoint if it opens a milestone without a row; True if so."""
+    steps = checkpoint_steps(run)
+    if steps is None or steps < ns.every:
+        return False
+    milestone = steps // ns.every * ns.every
+    rows = read_rows(ns.csv) if ns.csv.exists() else []
+    if has_row(rows, run_identity(run), milestone, milestone + ns.every):
+        return False
+    row = measure_row(run, ns.episodes, ns.seed)
+    append_row(ns.csv, row)
+    write_index(ns.results, ns.readme)
+    print(f"{run}: {row['env_steps']} env steps, success {row['success_mean']}", flush=True)
+    return True
+
+
+def run_identity(run: Path) -> dict[str, str]:
+    """The (env, method, seed) a row of this run carries, from its config.yaml."""
+    from peg import config as config_lib
+    from peg.report.collect import flatten, method_label
+    from peg.run.rundir import load_saved_config
+
+    cfg = load_saved_config(run)
+    assert cfg is not None, f"{run} has no config.yaml"
+    method = method_label(flatten(config_lib.to_dict(cfg)))
+    return {"env": cfg.env, "method": method, "seed": str(cfg.seed)}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("runs", nargs="+", type=Path)
+    parser.add_argument("--every", type=int, default=50_000, help="milestone, env steps")
+    parser.add_argument("--episodes", type=int, default=5, help="episodes per goal")
+    parser.add_argument("--seed", type=int, default=0, help="evaluation seed")
+    parser.add_argument("--csv", type=Path, default=Path("docs/results/reproduction.csv"))
+    parser.add_argument("--results", type=Path, default=Path("docs/results"))
+    parser.add_argument("--readme", type=Path, default=Path("README.md"))
+    parser.add_argument("--poll", type=float, default=300.0, help="seconds between looks")
+    ns = parser.parse_args()
+    while True:
+        alive = [run for run in ns.runs if trainer_alive(run)]
+        for run in ns.runs:
+            while watch_once(run, ns):
+                pass
+        if not alive:
+            return
+        time.sleep(ns.poll)
+
+
+if __name__ == "__main__":
+    main()
