@@ -2,7 +2,8 @@
 # The Point Maze reproduction runs (issue 24): starts or resumes each run detached at the lowest
 # priority with one thread, then prints where each stands. Idempotent: a run that is already
 # training is left alone. Run it whenever work on the project resumes.
-#   scripts/campaign.sh           start/resume every run, then print the status
+#   scripts/campaign.sh           start/resume every run and the reproduction watcher, then print
+#                                 the status
 #   scripts/campaign.sh status    only print the status
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -32,6 +33,14 @@ if [ "${1:-}" != "status" ]; then
     echo "started $name (pid $!)"
   done
   sleep 2
+  # One evaluation (5 episodes per goal) per 5e4 env steps of each run into reproduction.csv.
+  if ! pgrep -f "benchmarks/reproduction_watch.py" >/dev/null; then
+    dirs=(); for entry in "${CAMPAIGN[@]}"; do dirs+=("$RUNS/${entry%%|*}"); done
+    OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 setsid nice -n 19 \
+      .venv/bin/python benchmarks/reproduction_watch.py "${dirs[@]}" \
+      >>"$RUNS/reproduction_watch.log" 2>&1 </dev/null &
+    echo "started the reproduction watcher (pid $!)"
+  fi
 fi
 
 for entry in "${CAMPAIGN[@]}"; do
