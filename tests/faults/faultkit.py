@@ -134,7 +134,10 @@ class Run:
         self.proc.send_signal(signum)
 
     def finish(self, timeout: float = 300) -> tuple[int, str, str]:
-        out, _ = self.proc.communicate(timeout=timeout)
+        # Not communicate(): it would read stderr too, racing the reader thread for its lines.
+        self.proc.wait(timeout=timeout)  # stdout is a few lines: the pipe never fills
+        assert self.proc.stdout is not None
+        out = self.proc.stdout.read()
         self._reader.join(timeout=10)
         return self.proc.returncode, out, "".join(self.stderr)
 
