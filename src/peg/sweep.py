@@ -11,6 +11,7 @@ Sweep directory::
     sweep.json      every trial: its swept fields, seed, status, error, final success
     trials/NAME/    the run directories (config.yaml, metrics.jsonl, tensorboard/, ...)
     logs/NAME.log   each trial's `peg train` output
+    logs/NAME.attempts.jsonl  every start of the trial: the node id, host and time
     ray/            Ray Tune's own experiment state
 """
 
@@ -23,19 +24,31 @@ import math
 import os
 import shutil
 import signal
+import socket
 import subprocess
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
-from peg.errors import ConfigError, MissingExtraError, PegError, WriteError
+from peg.errors import ConfigError, MissingExtraError, PegError, RunDirError, WriteError
 from peg.run.logger import read_metrics
-from peg.run.rundir import check_writable
+from peg.run.rundir import LOCK_NAME, RunLock, check_writable
 from peg.sweep_spec import SweepSpec, Trial
 
 STATE_FILE = "sweep.json"
 TRIALS_DIR = "trials"
 LOGS_DIR = "logs"
+MAX_RETRIES = 3
+"""How often Ray Tune restarts a trial whose worker or node died (a killed or preempted
+machine); each restart resumes the run directory from its last checkpoint. A trial whose
+`peg train` fails by itself (an exit code) is not retried: it would fail the same way."""
+LOCK_WAIT_S = 120
+"""How long a trial waits for its run directory's lock before starting `peg train`: a killed
+driver's trainer may still be checkpointing, and on NFS a dead node's lock lasts until the
+server's lease ends (NFSv4: 90 s by default)."""
+PROBE_TIMEOUT_S = 120
+"""How long the start-up check waits for every node of a cluster to answer."""
 
 
 def final_eval(logdir: Path) -> dict[str, Any] | None:
@@ -75,14 +88,60 @@ def _error_line(log: Path) -> str:
 
 
 class TrialError(RuntimeError):
-    """A trial's `peg train` failed or stopped early."""
+    """A trial's `peg train` was killed by a signal (Ray Tune retries the trial)."""
+
+
+def _wait_for_lock(logdir: Path, timeout: float) -> None:
+    """Return once no other `peg train` holds the run directory, or after `timeout` seconds
+    (then `peg train` itself fails naming the holder)."""
+    if not (logdir / LOCK_NAME).exists():
+        return
+    deadline = time.monotonic() + timeout
+    while True:
+        try:
+            RunLock(logdir).release()
+            return
+        except RunDirError:
+            if time.monotonic() > deadline:
+                return
+            time.sleep(1)
+
+
+def _record_attempt(path: Path) -> None:
+    """Append this start of a trial (the node it runs on) to its attempts file."""
+    import ray
+
+    entry = {
+        "node_id": ray.get_runtime_context().get_node_id(),
+        "hostname": socket.gethostname(),
+        "started": round(time.time(), 3),
+    }
+    with open(path, "a") as out:
+        out.write(json.dumps(entry) + "\n")
+
+
+def read_attempts(path: Path) -> list[dict[str, Any]]:
+    """The attempts a trial's attempts file records, oldest first (a cut last line skipped)."""
+    try:
+        lines = Path(path).read_text().splitlines()
+    except OSError:
+        return []
+    attempts = []
+    for line in lines:
+        with contextlib.suppress(ValueError):
+            attempts.append(json.loads(line))
+    return attempts
 
 
 def run_trial(config: dict[str, Any]) -> dict[str, Any]:
-    """Ray Tune trainable: run one trial's `peg train` to completion (resuming its run dir)."""
+    """Ray Tune trainable: run one trial's `peg train` to completion (resuming its run dir).
+    A `peg train` that fails is returned as `trial_error`; one killed by a signal raises, so
+    that Tune retries the trial."""
     trial = config["trial"]
     logdir, log = Path(trial["logdir"]), Path(trial["log"])
     log.parent.mkdir(parents=True, exist_ok=True)
+    _record_attempt(Path(trial["attempts"]))
+    _wait_for_lock(logdir, LOCK_WAIT_S)
     threads = max(1, int(trial["cpus"]))
     env = {**os.environ, "OMP_NUM_THREADS": str(threads), "PYTHONWARNINGS": "ignore"}
     cmd = [sys.executable, "-m", "peg.cli", "train", *trial["args"]]
@@ -99,14 +158,17 @@ def run_trial(config: dict[str, Any]) -> dict[str, Any]:
             preexec_fn=_die_with_parent,
             start_new_session=True,
         ).returncode
+    if rc < 0:
+        raise TrialError(f"peg train was killed by signal {-rc}: {_error_line(log)}")
     if rc != 0:
-        raise TrialError(f"peg train exited with code {rc}: {_error_line(log)}")
+        return {"trial_error": f"peg train exited with code {rc}: {_error_line(log)}"}
     last = final_eval(logdir)
     if last is None or last["step"] < trial["steps"]:
         reached = 0 if last is None else last["step"]
-        raise TrialError(
-            f"stopped at {reached} of {trial['steps']} env steps; rerun the sweep to resume"
-        )
+        return {
+            "trial_error": f"stopped at {reached} of {trial['steps']} env steps; rerun the "
+            "sweep to resume"
+        }
     return {"success_mean": last["success_mean"], "env_steps": last["step"]}
 
 
@@ -171,6 +233,56 @@ def _ray_trial_name(trial: Any) -> str:
     return trial.config["trial"]["name"]
 
 
+def _probe(path: str) -> dict[str, Any]:
+    """On a node: whether the driver's probe file is there, and the node's host name."""
+    return {"sees": Path(path).is_file(), "hostname": socket.gethostname()}
+
+
+def _check_nodes(ray: Any, root: Path, resources: dict[str, float]) -> None:
+    """Refuse a cluster where a node that could run a trial does not see the sweep directory
+    at the same path, or cannot import peg. Nodes that join later are not checked."""
+    from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
+
+    nodes = [
+        n
+        for n in ray.nodes()
+        if n["Alive"]
+        and n["Resources"].get("CPU", 0) >= resources["cpu"]
+        and n["Resources"].get("GPU", 0) >= resources["gpu"]
+    ]
+    probe = root / f".probe-{socket.gethostname()}-{os.getpid()}"
+    try:
+        probe.write_text("peg sweep: checking that every node sees this directory\n")
+    except OSError as e:
+        raise WriteError(f"could not write {probe} ({e.strerror or e})") from e
+    task = ray.remote(num_cpus=0)(_probe)
+    deadline = time.monotonic() + PROBE_TIMEOUT_S
+    try:
+        refs = [
+            task.options(
+                scheduling_strategy=NodeAffinitySchedulingStrategy(n["NodeID"], soft=False)
+            ).remote(str(probe))
+            for n in nodes
+        ]
+        for node, ref in zip(nodes, refs, strict=True):
+            where = f"node {node['NodeManagerAddress']} ({node['NodeID'][:12]})"
+            try:
+                answer = ray.get(ref, timeout=max(1.0, deadline - time.monotonic()))
+            except ray.exceptions.GetTimeoutError as e:
+                raise PegError(f"{where} did not answer in {PROBE_TIMEOUT_S} s") from e
+            except ray.exceptions.RayError as e:
+                raise PegError(
+                    f"{where} cannot run peg ({_error_message(e)}); install peg on every node"
+                ) from e
+            if not answer["sees"]:
+                raise PegError(
+                    f"the sweep directory {root} is not on {where}, host {answer['hostname']}: "
+                    "put it on storage every node mounts at the same path (NFS or similar)"
+                )
+    finally:
+        probe.unlink(missing_ok=True)
+
+
 def _ray_results(
     spec: SweepSpec, rows: list[dict[str, Any]], address: str | None, num_cpus: int | None
 ) -> dict[str, dict[str, Any]]:
@@ -197,6 +309,9 @@ def _ray_results(
         if address:
             kwargs["address"] = address
         else:
+            # "local": a new Ray of our own, not a cluster ray_current_cluster or RAY_ADDRESS
+            # names (ray.init's default would join one, and then refuse num_cpus).
+            kwargs["address"] = "local"
             kwargs["num_cpus"] = num_cpus or os.cpu_count() or 1
         try:
             ray.init(**kwargs)
@@ -209,38 +324,47 @@ def _ray_results(
             "args": row["args"],
             "logdir": str(root / row["logdir"]),
             "log": str(root / LOGS_DIR / f"{row['name']}.log"),
+            "attempts": str(_attempts_file(root, row["name"])),
             "steps": row["steps"],
             "cpus": spec.resources["cpu"],
         }
         for row in rows
     ]
     resources = {"cpu": spec.resources["cpu"], "gpu": spec.resources["gpu"]}
-    tuner = tune.Tuner(
-        tune.with_resources(run_trial, resources),
-        param_space={"trial": tune.grid_search(trials)},
-        tune_config=tune.TuneConfig(
-            trial_name_creator=_ray_trial_name, trial_dirname_creator=_ray_trial_name
-        ),
-        run_config=tune.RunConfig(
-            name="tune",
-            storage_path=str(root / "ray"),
-            verbose=0,
-            callbacks=[JsonLoggerCallback()],
-            failure_config=tune.FailureConfig(max_failures=0, fail_fast=False),
-        ),
-    )
     out: dict[str, dict[str, Any]] = {}
     try:
+        if address:
+            _check_nodes(ray, root, resources)
+        tuner = tune.Tuner(
+            tune.with_resources(run_trial, resources),
+            param_space={"trial": tune.grid_search(trials)},
+            tune_config=tune.TuneConfig(
+                trial_name_creator=_ray_trial_name, trial_dirname_creator=_ray_trial_name
+            ),
+            run_config=tune.RunConfig(
+                name="tune",
+                storage_path=str(root / "ray"),
+                verbose=0,
+                callbacks=[JsonLoggerCallback()],
+                failure_config=tune.FailureConfig(max_failures=MAX_RETRIES, fail_fast=False),
+            ),
+        )
         for result in tuner.fit():
             name = result.config["trial"]["name"]
             if result.error is not None:
                 out[name] = {"error": _error_message(result.error)}
+            elif (result.metrics or {}).get("trial_error"):
+                out[name] = {"error": result.metrics["trial_error"]}
             else:
                 out[name] = {"result": result.metrics}
     finally:
         if started:
             ray.shutdown()
     return out
+
+
+def _attempts_file(root: Path, name: str) -> Path:
+    return root / LOGS_DIR / f"{name}.attempts.jsonl"
 
 
 def run_sweep(
@@ -297,6 +421,10 @@ def run_sweep(
         last = final_eval(spec.dir / row["logdir"])
         row["success_mean"] = None if last is None else last["success_mean"]
         row["env_steps"] = None if last is None else last["step"]
+        # Every start of the trial (several: retried after a lost node, or resumed by reruns).
+        row["attempts"] = read_attempts(_attempts_file(spec.dir, row["name"]))
+        where = row["attempts"][-1] if row["attempts"] else {}
+        row["node_id"], row["hostname"] = where.get("node_id"), where.get("hostname")
     _write_json(state, {"spec": str(spec.path), "trials": _public(rows) + earlier})
     return _public(rows)
 
