@@ -8,7 +8,7 @@ fails is recorded with its error; the others go on.
 Sweep directory::
 
     sweep.yaml      the sweep file as last run
-    sweep.json      every trial: its swept fields, seed, status, error, final success
+    sweep.json      every trial: its swept fields, seed, status, error, final success, attempts
     trials/NAME/    the run directories (config.yaml, metrics.jsonl, tensorboard/, ...)
     logs/NAME.log   each trial's `peg train` output
     logs/NAME.attempts.jsonl  every start of the trial: the node id, host and time
