@@ -9,6 +9,7 @@ import json
 import os
 import signal
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -240,3 +241,37 @@ def test_a_killed_driver_is_resumed_by_rerunning_the_same_command(cluster, tmp_p
     check_finished_run(short, 200)
     check_finished_run(long, 500)
     assert not lost_data(before, long) and before["episodes"]
+
+
+def test_a_trial_waits_for_its_run_directory_lock_then_gives_up(tmp_path):
+    """A trainer still ending (a killed driver's, or a dead node's on NFS until its lease ends)
+    holds the run directory's lock: the trial's start waits for it, at most its timeout (then
+    `peg train` fails naming the holder)."""
+    from peg.sweep import _wait_for_lock
+
+    def hold(seconds: float) -> subprocess.Popen:
+        code = (
+            "import sys, time\nfrom peg.run.rundir import RunLock\nlock = RunLock(sys.argv[1])\n"
+            "print('locked', flush=True)\ntime.sleep(float(sys.argv[2]))"
+        )
+        holder = subprocess.Popen(
+            [sys.executable, "-c", code, str(tmp_path), str(seconds)],
+            stdout=subprocess.PIPE,
+            text=True,
+        )
+        assert holder.stdout.readline().strip() == "locked"
+        return holder
+
+    holder = hold(2)
+    start = time.monotonic()
+    _wait_for_lock(tmp_path, timeout=60)
+    assert 1 < time.monotonic() - start < 30  # until the holder ended
+    holder.wait(timeout=10)
+    holder = hold(60)
+    try:
+        start = time.monotonic()
+        _wait_for_lock(tmp_path, timeout=1)
+        assert holder.poll() is None and 1 <= time.monotonic() - start < 10
+    finally:
+        holder.kill()
+        holder.wait()
