@@ -459,17 +459,22 @@ CNN_FIELDS = ("model.cnn_depth",)
 BUDGET_PRESETS: dict[str, dict[str, Any]] = {
     # The original's sizes and schedule (PEG_FACTS sections 1-3).
     "paper": {},
-    # Chosen by measurement on a 2-core CPU (docs/results/pointmaze.md): real PEG, smaller nets and
-    # batches, the same algorithm.
+    # Chosen by measurement on a 2-core CPU (docs/results/pointmaze.md, "Preset study"): real PEG,
+    # smaller nets and batches, the same algorithm. MLPs of 128 units and 200 imagination starts
+    # (issue 24) cost 0.105 CPU s per env step against 0.346 at 200 units and 400 starts, and
+    # explored and reached more at 25,000 env steps than the other cut tried (1 seed each).
     "cpu": {
         "model.deter": 128,
         "model.stoch": 32,
         "model.hidden": 128,
-        "model.units": 200,
-        "behavior.units": 200,
+        "model.units": 128,
+        "behavior.units": 128,
         "behavior.layers": 3,
         "behavior.ensemble": 5,
-        "behavior.imagine_starts": 400,
+        "behavior.imagine_starts": 200,
+        # At these sizes bf16 autocast is slower than fp32 on a CPU with AMX (0.42 vs 0.36 s per
+        # update, Sapphire Rapids); fp32-only CPUs run fp32 anyway.
+        "precision": "fp32",
         # Without negatives D collapsed toward 0 on real sequences in a cpu run (D x 15 = 0.5
         # steps at a 15-step gap after 6k env steps) and the achiever chased its negative
         # outputs; the original's value for the other environments fixes that.
