@@ -94,8 +94,9 @@ def test_shipped_maze_is_bit_identical_to_before_layout_files() -> None:
     expected = {
         ("pointmaze", "debug"): "cb96ac1dd194ec9e",
         ("pointmaze-pixel", "debug"): "e65372b7afaf0347",
-        ("pointmaze", "cpu"): "4c355d2c5ed7503f",
-        ("pointmaze-pixel", "cpu"): "5a3b23156cdd3b77",
+        # The cpu preset as issue 24's preset study chose it (128 units, 200 starts, fp32).
+        ("pointmaze", "cpu"): "2d62a79db7ea3a54",
+        ("pointmaze-pixel", "cpu"): "fd0ad0a3eb591ccb",
         ("pointmaze", "paper"): "8ac647f32f8fd241",
         ("pointmaze-pixel", "paper"): "6d5727ae0e7facf4",
     }
@@ -117,6 +118,9 @@ def test_legacy_config_resumes_unchanged(tmp_path: Path) -> None:
     run.mkdir()
     shutil.copy(LEGACY_CONFIG, run / "config.yaml")
     args = ["--preset", "cpu", "--seed", "0", "--steps", "25000", "--no-progress"]
+    # The cpu preset's values when this config was written (issue 24 changed the preset since).
+    args += ["--model.units", "200", "--behavior.units", "200", "--behavior.imagine-starts", "400"]
+    args += ["--precision", "auto"]
     cfg = parse_train_config([*args, "--logdir", str(run)])
     assert check_run_dir(run, cfg) is True
     assert (run / "config.yaml").read_bytes() == LEGACY_CONFIG.read_bytes()
