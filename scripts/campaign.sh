@@ -5,6 +5,9 @@
 #   scripts/campaign.sh           start/resume every run and the reproduction watcher, then print
 #                                 the status
 #   scripts/campaign.sh status    only print the status
+#   scripts/campaign.sh save      copy what the results need (config.yaml, metrics.jsonl, logs)
+#                                 to docs/results/raw/issue24-campaign/ and regenerate the results
+#                                 index, for committing
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
@@ -19,6 +22,21 @@ CAMPAIGN=(
 running() {  # the pid training logdir $1, if any
   pgrep -f -- "peg train .*--logdir $1( |$)" | head -1 || true
 }
+
+if [ "${1:-}" = "save" ]; then
+  SAVE=docs/results/raw/issue24-campaign
+  for entry in "${CAMPAIGN[@]}"; do
+    name="${entry%%|*}"; dir="$RUNS/$name"
+    [ -d "$dir" ] || continue
+    mkdir -p "$SAVE/$name"
+    cp "$dir/config.yaml" "$dir/metrics.jsonl" "$SAVE/$name/"
+    cp "$RUNS/$name.log" "$SAVE/$name/train.log"
+  done
+  [ -f "$RUNS/reproduction_watch.log" ] && cp "$RUNS/reproduction_watch.log" "$SAVE/"
+  .venv/bin/peg report --index docs/results --readme README.md >/dev/null  # the index reads raw/
+  echo "saved to $SAVE (results index regenerated)"
+  exit 0
+fi
 
 if [ "${1:-}" != "status" ]; then
   bash scripts/bootstrap.sh ""
