@@ -62,7 +62,7 @@ def test_a_second_trainer_is_refused_and_the_first_keeps_its_files(reference_run
 def test_a_killed_trainer_leaves_no_stale_lock(tmp_path):
     logdir = tmp_path / "run"
     run = Run(train_args(logdir, 200), pause="collect:30")
-    assert run.wait_point("collect", 2)
+    assert run.wait_point("collect", 1)  # paused in its first collect, holding the lock
     run.proc.kill()
     run.finish()
     out = peg(*train_args(logdir, 200))
