@@ -1,11 +1,13 @@
 """The smoke sweep (sweeps/smoke.yaml) run once per test session, shared by test_sweep.py and
-test_report.py: one trial is first stopped half-way, then the sweep runs on a local Ray with two
-CPUs, then it is rerun."""
+test_report.py: one trial is first started alone and stopped mid-run by SIGINT, then the sweep
+runs on a local Ray with two CPUs, then it is rerun."""
 
 from __future__ import annotations
 
 import json
 import os
+import re
+import signal
 import subprocess
 import sys
 import time
@@ -32,7 +34,7 @@ def peg(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
 class SmokeSweep:
     dir: Path
     stopped: str
-    """The trial that was stopped at 200 env steps before the sweep ran."""
+    """The trial that was stopped by SIGINT mid-run (after its prefill) before the sweep ran."""
     stopped_metrics: bytes
     """Its metrics.jsonl then."""
     first: subprocess.CompletedProcess
@@ -46,6 +48,26 @@ class SmokeSweep:
 _CACHE: dict[str, SmokeSweep] = {}
 
 
+def _stop_mid_run(args: list[str], logdir: Path) -> None:
+    """Start a trial's own `peg train` and stop it with SIGINT once its prefill is on disk, while
+    it trains (each update slowed by a fault-point pause, so the stop lands mid-run)."""
+    env = {**os.environ, "PYTHONWARNINGS": "ignore", "PEG_FAULT_PAUSE": "update:0.5"}
+    proc = subprocess.Popen(
+        [*PEG, "train", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env
+    )
+    deadline = time.time() + 120
+    while len(list((logdir / "replay").glob("ep-*.npz"))) < 4:  # the debug prefill: 4 episodes
+        assert proc.poll() is None and time.time() < deadline, "the trial ended before its stop"
+        time.sleep(0.2)
+    time.sleep(1.0)
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err
+    assert re.search(r"stopped by SIGINT at (\d+) env steps", out + err), out + err
+    steps = int(re.search(r"stopped by SIGINT at (\d+) env steps", out + err).group(1))
+    assert steps < 300, "stopped before the trial's steps"
+
+
 def smoke_sweep(tmp_path_factory) -> SmokeSweep:
     if "smoke" in _CACHE:
         return _CACHE["smoke"]
@@ -55,10 +77,7 @@ def smoke_sweep(tmp_path_factory) -> SmokeSweep:
     spec = load_spec(SMOKE)
     trial = spec.trials()[0]
     logdir = sweep_dir / "trials" / trial.name
-    args = trial.train_args(logdir)
-    args[args.index("--steps") + 1] = "200"
-    stopped = peg("train", *args)
-    assert stopped.returncode == 0, stopped.stderr
+    _stop_mid_run(trial.train_args(logdir), logdir)
     stopped_metrics = (logdir / "metrics.jsonl").read_bytes()
     first = peg("sweep", SMOKE, "--dir", sweep_dir, "--num-cpus", "2")
     metrics = {

@@ -106,12 +106,12 @@ def test_smoke_sweep_runs_every_trial_to_its_steps_and_resumes_a_stopped_one(tmp
         evals = _evals(logdir)
         assert evals and evals[-1] >= 300, (name, evals)
         assert (logdir / "config.yaml").exists() and list((logdir / "checkpoints").glob("*.pt"))
-    # The stopped trial was resumed: its history up to 200 steps is kept and continued, each
-    # evaluation once, and its config now has the sweep's steps.
+    # The trial stopped by SIGINT mid-run was resumed: its history is kept and continued, each
+    # evaluation once.
     stopped = sweep.dir / "trials" / sweep.stopped
     assert (stopped / "metrics.jsonl").read_bytes().startswith(sweep.stopped_metrics)
     evals = _evals(stopped)
-    assert 200 in evals and evals == sorted(set(evals)) and evals[-1] >= 300
+    assert evals == sorted(set(evals)) and evals[-1] >= 300
     assert "steps: 300" in (stopped / "config.yaml").read_text()
     # Each trial ran as a Ray Tune trial.
     assert {p.name for p in (sweep.dir / "ray" / "tune").iterdir() if p.is_dir()} == names
