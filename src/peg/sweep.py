@@ -33,7 +33,7 @@ from typing import Any
 
 from peg.errors import ConfigError, MissingExtraError, PegError, RunDirError, WriteError
 from peg.run.logger import read_metrics
-from peg.run.rundir import LOCK_NAME, RunLock, check_writable
+from peg.run.rundir import LOCK_NAME, RunLock, check_writable, write_text_atomic
 from peg.sweep_spec import SweepSpec, Trial
 
 STATE_FILE = "sweep.json"
@@ -181,16 +181,12 @@ def _error_message(error: BaseException) -> str:
 
 
 def _write_json(path: Path, data: Any) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    try:
-        tmp.write_text(json.dumps(data, indent=1) + "\n")
-        os.replace(tmp, path)
-    except OSError as e:
-        tmp.unlink(missing_ok=True)
-        raise WriteError(
-            f"could not write {path} ({e.strerror or e}); the trials' run directories and the "
-            "previous sweep.json are intact; free space and rerun the sweep"
-        ) from e
+    write_text_atomic(
+        path,
+        json.dumps(data, indent=1) + "\n",
+        "the trials' run directories and the previous sweep.json are intact; free space and "
+        "rerun the sweep",
+    )
 
 
 def _row(spec: SweepSpec, trial: Trial) -> dict[str, Any]:

@@ -6,6 +6,7 @@ from __future__ import annotations
 import errno
 import json
 import logging
+import os
 import resource
 import signal
 import subprocess
@@ -222,8 +223,11 @@ def test_every_other_write_path_fails_in_one_line(copy_of_reference, tmp_path, c
             assert main(args) == 2
             line = _one_line(capsys.readouterr().err)
             assert f"could not write {what}: No space left on device" in line, line
-    monkeypatch.setattr(type(tmp_path), "write_text", _enospc)
-    with pytest.raises(WriteError, match=r"could not write .*sweep\.json \(No space left"):
+    with (
+        monkeypatch.context() as m,
+        pytest.raises(WriteError, match=r"could not write .*sweep\.json \(No space left"),
+    ):
+        m.setattr(os, "fsync", _enospc)  # the disk fills while the temp file is flushed
         sweep._write_json(tmp_path / "sweep.json", {"trials": []})
     assert not (tmp_path / "sweep.json.tmp").exists()
     TALLY["disk-full faults injected"] += 4

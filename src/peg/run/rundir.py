@@ -269,23 +269,30 @@ def settle_config(logdir: Path, cfg: Config, copy: Config | None) -> None:
 def write_config(logdir: Path, cfg: Config) -> None:
     """Write (or replace) `logdir/config.yaml` atomically (temp file, fsync, rename), with this
     peg's REVISION, between HEADER and FOOTER."""
-    logdir = Path(logdir)
-    path = logdir / "config.yaml"
-    tmp = path.with_name("config.yaml.tmp")
+    path = Path(logdir) / "config.yaml"
     data = {REVISION_KEY: REVISION, **config_lib.to_dict(cfg)}
+    write_text_atomic(
+        path,
+        HEADER + yaml.safe_dump(data, sort_keys=False) + FOOTER,
+        "nothing else was changed; free space and rerun the same command",
+    )
+
+
+def write_text_atomic(path: Path, text: str, intact: str) -> None:
+    """Replace `path` by `text` atomically (its folder made if missing; temp file, fsync,
+    rename). An OS error (disk full, read-only, ...) becomes a one-line `WriteError` naming the
+    path and `intact`: what is unharmed and what to do."""
+    tmp = path.with_name(path.name + ".tmp")
     try:
-        logdir.mkdir(parents=True, exist_ok=True)
+        path.parent.mkdir(parents=True, exist_ok=True)
         with open(tmp, "w") as f:
-            f.write(HEADER + yaml.safe_dump(data, sort_keys=False) + FOOTER)
+            f.write(text)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
     except OSError as e:
         tmp.unlink(missing_ok=True)
-        raise WriteError(
-            f"could not write {path} ({e.strerror or e}); nothing else was changed; free space "
-            "and rerun the same command"
-        ) from e
+        raise WriteError(f"could not write {path} ({e.strerror or e}); {intact}") from e
 
 
 class RunLock:
