@@ -2,7 +2,7 @@
 # Measures Point Maze runs at their latest checkpoint for a side-by-side comparison (the issue-24
 # preset study) and keeps what the result needs under OUT_DIR:
 #   benchmarks/preset_study.sh OUT_DIR RANDOM_STEPS NAME=RUN_DIR [NAME=RUN_DIR ...]
-# Per run, in OUT_DIR/NAME/: config.yaml and metrics.jsonl (copies), eval5.json (`peg eval
+# Per run, in OUT_DIR/NAME/: config.yaml and metrics.jsonl (copies), eval_5_episodes.json (`peg eval
 # --episodes 5`), rings.jsonl (the achiever's reach by maze distance), explorer.jsonl (imagined
 # reward per action rule), distance.jsonl (D by gap). Then coverage.json/png of every run against
 # RANDOM_STEPS of uniformly random actions. Reads the run directories only; one thread each.
@@ -17,7 +17,7 @@ for pair in "$@"; do
   name="${pair%%=*}"; run="${pair#*=}"; dest="$OUT/$name"
   mkdir -p "$dest"
   cp "$run/config.yaml" "$run/metrics.jsonl" "$dest/"
-  "$PY" -m peg.cli eval --logdir "$run" --episodes 5 >"$dest/eval5.json"
+  "$PY" -m peg.cli eval --logdir "$run" --episodes 5 >"$dest/eval_5_episodes.json"
   "$PY" "$ROOT/benchmarks/eval_distances.py" "$run" --rings >"$dest/rings.jsonl"
   "$PY" "$ROOT/benchmarks/explorer_probe.py" "$run" >"$dest/explorer.jsonl"
   "$PY" "$ROOT/benchmarks/distance_probe.py" "$run" >"$dest/distance.jsonl"

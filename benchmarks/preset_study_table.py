@@ -2,7 +2,7 @@
 
     python benchmarks/preset_study_table.py DIR NAME [NAME ...] [--cpu-samples SAMPLES.jsonl]
 
-DIR holds one folder per run (eval5.json, rings.jsonl, explorer.jsonl, distance.jsonl,
+DIR holds one folder per run (eval_5_episodes.json, rings.jsonl, explorer.jsonl, distance.jsonl,
 config.yaml) and coverage.json; --cpu-samples is benchmarks/cpu_per_env_step.py's file for the
 same runs. Prints a Markdown table, one column per run.
 """
@@ -38,7 +38,7 @@ def column(run_dir: Path, coverage: dict, cpu: float | None) -> dict[str, str]:
     explorer = {r["actions"]: r for r in _lines(run_dir / "explorer.jsonl") if "actions" in r}
     policy, rand = explorer["policy sample"], explorer["uniform random"]
     d = _lines(run_dir / "distance.jsonl")[0]
-    eval5 = json.loads((run_dir / "eval5.json").read_text())
+    eval5 = json.loads((run_dir / "eval_5_episodes.json").read_text())
     at = coverage["coverage_at"]
     return {
         "env steps": f"{eval5['env_steps']:,}",
