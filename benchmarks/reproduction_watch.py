@@ -15,13 +15,16 @@ milestone reached has its row. Only reads the run directories.
 from __future__ import annotations
 
 import argparse
-import subprocess
+import sys
 import time
 from pathlib import Path
 
 from peg.report.index import write_index
-from peg.report.reproduction import append_row, measure_row, read_rows
+from peg.report.reproduction import append_row, measure_row, read_rows, run_identity
 from peg.run.checkpoint import Checkpointer
+
+sys.path.insert(0, str(Path(__file__).parent))
+from cpu_per_env_step import trainer_pid
 
 
 def checkpoint_steps(run: Path) -> int | None:
@@ -40,12 +43,6 @@ def has_row(rows: list[dict[str, str]], like: dict[str, str], low: int, high: in
     )
 
 
-def trainer_alive(run: Path) -> bool:
-    """Whether a `peg train` process writes this run directory."""
-    pattern = f"peg train .*--logdir {run}( |$)"
-    return subprocess.run(["pgrep", "-f", pattern], capture_output=True).returncode == 0
-
-
 def watch_once(run: Path, ns: argparse.Namespace) -> bool:
     """Evaluate the run's latest checkpoint if it opens a milestone without a row; True if so."""
     steps = checkpoint_steps(run)
@@ -62,18 +59,6 @@ def watch_once(run: Path, ns: argparse.Namespace) -> bool:
     return True
 
 
-def run_identity(run: Path) -> dict[str, str]:
-    """The (env, method, seed) a row of this run carries, from its config.yaml."""
-    from peg import config as config_lib
-    from peg.report.collect import flatten, method_label
-    from peg.run.rundir import load_saved_config
-
-    cfg = load_saved_config(run)
-    assert cfg is not None, f"{run} has no config.yaml"
-    method = method_label(flatten(config_lib.to_dict(cfg)))
-    return {"env": cfg.env, "method": method, "seed": str(cfg.seed)}
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("runs", nargs="+", type=Path)
@@ -86,7 +71,7 @@ def main() -> None:
     parser.add_argument("--poll", type=float, default=300.0, help="seconds between looks")
     ns = parser.parse_args()
     while True:
-        alive = [run for run in ns.runs if trainer_alive(run)]
+        alive = [run for run in ns.runs if trainer_pid(run) is not None]
         for run in ns.runs:
             while watch_once(run, ns):
                 pass

@@ -121,20 +121,26 @@ def machine() -> str:
     return name
 
 
-def measure_row(logdir: Path, episodes: int, seed: int = 0) -> Row:
-    """Evaluate a run's latest checkpoint with `episodes` per goal: its reproduction row."""
+def run_identity(logdir: Path) -> Row:
+    """The env, method and seed that a run's reproduction rows carry, from its config.yaml."""
     from peg import config as config_lib
     from peg.report.collect import flatten, method_label
-    from peg.run.evaluate import evaluate_run
     from peg.run.rundir import load_saved_config
 
-    result = evaluate_run(Path(logdir), episodes, seed)
     cfg = load_saved_config(Path(logdir))
-    assert cfg is not None  # evaluate_run refused a directory without config.yaml
+    if cfg is None:
+        raise PegError(f"{str(logdir)!r} has no config.yaml (not a run directory)")
+    method = method_label(flatten(config_lib.to_dict(cfg)))
+    return {"env": cfg.env, "method": method, "seed": str(cfg.seed)}
+
+
+def measure_row(logdir: Path, episodes: int, seed: int = 0) -> Row:
+    """Evaluate a run's latest checkpoint with `episodes` per goal: its reproduction row."""
+    from peg.run.evaluate import evaluate_run
+
+    result = evaluate_run(Path(logdir), episodes, seed)
     return {
-        "env": cfg.env,
-        "method": method_label(flatten(config_lib.to_dict(cfg))),
-        "seed": str(cfg.seed),
+        **run_identity(logdir),
         "env_steps": str(result["env_steps"]),
         "success_mean": f"{float(result['success_mean']):.4f}",
         "episodes_per_goal": str(episodes),
