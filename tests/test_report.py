@@ -255,10 +255,15 @@ def test_goal_maps_of_long_runs_read_evenly_spaced_episodes(tmp_path):
                 "goal": np.array([9, i], np.float32),
             }
         )
-    goals, reached, index = goals_and_reached(tmp_path, max_episodes=4)
-    assert index.tolist() == [0, 3, 6, 9]
-    assert goals[:, 1].tolist() == [0, 3, 6, 9] and reached[:, 0].tolist() == [0, 3, 6, 9]
-    assert len(goals_and_reached(tmp_path)[2]) == 10
+    found = goals_and_reached(tmp_path, max_episodes=4)
+    assert found.index.tolist() == [0, 3, 6, 9]
+    assert found.goal[:, 1].tolist() == [0, 3, 6, 9] and found.reached[:, 0].tolist() == [
+        0,
+        3,
+        6,
+        9,
+    ]
+    assert len(goals_and_reached(tmp_path).index) == 10
 
 
 def _fake_run(logdir: Path, seed: int, **fields) -> None:

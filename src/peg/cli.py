@@ -68,6 +68,17 @@ def parse_train_config(args: Sequence[str]):
     return cfg
 
 
+def _positive_int(text: str) -> int:
+    """An argparse type: a whole number above 0."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"must be a whole number above 0, got {text!r}")
+    return value
+
+
 def _check_seed(seed: int) -> None:
     if not 0 <= seed < 2**32:
         raise PegError(f"--seed must be in [0, 2**32), got {seed}")
@@ -304,6 +315,22 @@ def cmd_report(args: Sequence[str]) -> int:
     parser.add_argument(
         "--readme", type=Path, default=None, help="with --index: this README's table as well"
     )
+    parser.add_argument(
+        "--goal-maps",
+        type=_positive_int,
+        nargs="+",
+        default=None,
+        metavar="STEP",
+        help="draw only OUT/goal_maps.png (paper Figure 9) of the run directories: goals and "
+        "hand-over positions of the training episodes up to each of these env steps",
+    )
+    parser.add_argument(
+        "--goal-map-window",
+        type=_positive_int,
+        default=5000,
+        metavar="STEPS",
+        help="with --goal-maps: env steps of episodes shown per map (default 5000)",
+    )
     ns = parser.parse_args(list(args))
     if ns.out is not None:
         from peg.run.rundir import check_writable
@@ -323,6 +350,19 @@ def cmd_report(args: Sequence[str]) -> int:
 
         for path in plot_reproduction(read_rows(ns.reproduction), ns.out):
             print(path)
+    if ns.goal_maps is not None:
+        if ns.out is None or not ns.dirs:
+            raise PegError("--goal-maps needs run directories and --out DIR")
+        from peg.report.goal_map import plot_goal_maps
+
+        runs = {d.resolve().name: d for d in ns.dirs}
+        out = ns.out / "goal_maps.png"
+        try:
+            plot_goal_maps(runs, out, at_steps=ns.goal_maps, window_steps=ns.goal_map_window)
+        except OSError as e:
+            raise _output_failed(e, str(out), "the run directories are only read") from e
+        print(out)
+        return 0
     if not ns.dirs:
         if ns.index is None and ns.reproduction is None:
             raise PegError("peg report needs run directories, --index or --reproduction")

@@ -79,12 +79,49 @@ def test_goal_map_shows_goals_and_reached_positions(tmp_path):
                 "goal": np.array([9, 9 - i], np.float32),
             }
         )
-    goals, reached, index = goals_and_reached(tmp_path)
-    assert np.allclose(goals[3], [9, 6]) and np.allclose(reached[5], [5, 5])
-    assert index.tolist() == list(range(8))
+    found = goals_and_reached(tmp_path)
+    assert np.allclose(found.goal[3], [9, 6]) and np.allclose(found.reached[5], [5, 5])
+    assert found.index.tolist() == list(range(8))
+    assert found.env_steps.tolist() == [50 * (i + 1) for i in range(8)]
     out = plot_goal_maps({"a": tmp_path, "b": tmp_path}, tmp_path / "map.png", windows=2)
     image = iio.imread(out)
     assert image.shape[0] > 400 and image.shape[1] > 400  # two rows, two columns of maps
+
+
+def test_goal_maps_at_env_steps_show_the_hand_over_of_that_window(tmp_path):
+    """`--goal-maps STEP...`: each map holds the episodes of the window up to its step, with
+    the position where the achiever handed over; a step the run has not reached says so."""
+    import numpy as np
+
+    from peg.cli import main
+    from peg.replay import Replay
+    from peg.report.goal_map import episode_ends, hand_over_position, read_goal_episodes
+
+    _config(tmp_path)
+    replay = Replay(10_000, tmp_path / "replay")
+    for i in range(6):
+        states = np.full((51, 2), 0.0, np.float32)
+        states[10:] = i  # the explorer starts at step 10, from x = y = i
+        achiever = np.arange(51) < 10
+        replay.add(
+            {
+                "state": states,
+                "action": np.zeros((51, 2), np.float32),
+                "is_first": np.eye(1, 51, dtype=bool)[0],
+                "achiever": achiever,
+                "goal": np.array([9, i], np.float32),
+            }
+        )
+    ends = episode_ends(tmp_path)
+    assert [e[2] for e in ends] == [50, 100, 150, 200, 250, 300]
+    window = read_goal_episodes([e for e in ends if 200 - 100 < e[2] <= 200])
+    assert window.index.tolist() == [2, 3] and window.reached[:, 0].tolist() == [2, 3]
+    explorer_only = {"state": np.arange(6.0).reshape(3, 2), "achiever": np.zeros(3, bool)}
+    assert hand_over_position(explorer_only).tolist() == [4, 5]  # no hand-over: the last state
+    out = tmp_path / "maps"
+    assert main(["report", str(tmp_path), "--goal-maps", "200", "1000", "--out", str(out)]) == 0
+    assert (out / "goal_maps.png").stat().st_size > 0
+    assert main(["report", str(tmp_path), "--goal-maps", "-5", "--out", str(out)]) == 2
 
 
 def test_goal_map_draws_the_runs_own_layout(tmp_path):

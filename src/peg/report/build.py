@@ -186,9 +186,9 @@ def _run_section(run: Run, out: Path, draw_figures: bool) -> list[h.Html]:
         items.append(
             h.figure(
                 dst.relative_to(out).as_posix(),
-                "goal-picker map (paper Figure 9): goals chosen (crosses) and final positions "
-                f"(dots) of the training episodes (at most {GOAL_MAP_EPISODES}, evenly spaced), "
-                "in four windows of training time",
+                "goal-picker map (paper Figure 9): goals chosen (crosses) and where the achiever "
+                "handed over to the explorer (dots) in the training episodes (at most "
+                f"{GOAL_MAP_EPISODES}, evenly spaced), in four windows of training time",
             )
         )
     final = run.final
