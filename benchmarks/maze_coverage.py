@@ -91,7 +91,7 @@ def main() -> None:
         )
         print(json.dumps(rows[-1]))
     ax.set_xlabel("env steps")
-    ax.set_ylabel(f"maze cells visited (of {maze.width * maze.height})")
+    ax.set_ylabel(f"fraction of the {maze.width * maze.height} maze cells visited")
     ax.set_ylim(0, 1.02)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)

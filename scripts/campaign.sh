@@ -33,6 +33,21 @@ if [ "${1:-}" = "save" ]; then
     cp "$RUNS/$name.log" "$SAVE/$name/train.log"
   done
   [ -f "$RUNS/reproduction_watch.log" ] && cp "$RUNS/reproduction_watch.log" "$SAVE/"
+  # Coverage over time against random actions for as many steps as the longest run, and the
+  # goal maps (paper Figure 9) at 1e5, 2e5 and 4e5 env steps; both read the replay files.
+  runs=(); labels=()
+  for entry in "${CAMPAIGN[@]}"; do
+    name="${entry%%|*}"; [ -d "$RUNS/$name/replay" ] || continue
+    runs+=("$RUNS/$name"); labels+=("${name#pointmaze-}=$RUNS/$name")
+  done
+  if [ ${#runs[@]} -gt 0 ]; then
+    longest=$(.venv/bin/python -c 'import sys; from peg.report.goal_map import episode_ends
+print(max((episode_ends(d) or [(0, None, 0)])[-1][2] for d in sys.argv[1:]))' "${runs[@]}")
+    .venv/bin/python benchmarks/maze_coverage.py "$SAVE/coverage.png" "${labels[@]}" \
+      --at 10000 25000 50000 100000 150000 200000 300000 400000 --random "$longest" \
+      --json "$SAVE/coverage.json" >/dev/null
+    .venv/bin/peg report "${runs[@]}" --goal-maps 100000 200000 400000 --out "$SAVE" >/dev/null
+  fi
   .venv/bin/peg report --index docs/results --readme README.md >/dev/null  # the index reads raw/
   echo "saved to $SAVE (results index regenerated)"
   exit 0

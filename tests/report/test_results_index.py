@@ -85,7 +85,19 @@ def test_paper_curve_between_and_before_its_points():
     [
         (0.99, 0.40, 1.00, "reproduced"),
         (0.24, 0.00, 1.00, "ahead of the published curve at equal steps"),
-        (0.01, 0.00, 1.00, "level with the published curve, both near 0 at this budget"),
+        (
+            0.01,
+            0.00,
+            1.00,
+            "level with the published curve, both near 0 (below 0.1) at this budget",
+        ),
+        (
+            0.09,
+            0.04,
+            1.00,
+            "level with the published curve, both near 0 (below 0.1) at this budget",
+        ),
+        (0.12, 0.04, 1.00, "ahead of the published curve at equal steps"),
         (0.41, 0.40, 1.00, "on the published curve at equal steps"),
         (0.10, 0.40, 1.00, "behind the published curve at equal steps; see the diagnosis"),
         (0.00, None, 0.24, "not reached; no published point at this budget"),
@@ -97,6 +109,14 @@ def test_status_words(ours, then, final, words):
     assert index.status(ours, then, final) == words
     assert index.status(ours, then, final, REVISION) == words
     assert index.status(ours, then, final, REVISION - 1) == index.old_code(REVISION - 1)
+
+
+def test_evaluations_with_fewer_episodes_than_the_protocol_are_not_compared():
+    words = index.status(0.18, 0.0, 1.0, REVISION, episodes=1)
+    assert words.startswith("not compared") and "5 episodes per goal" in words
+    one, five = index.Measure(0.18, 1, 20_000), index.Measure(0.05, 5, 25_000)
+    assert index._best([one, five]) == five  # a protocol evaluation wins over a noisier higher one
+    assert index._best([one]) == one
 
 
 def _set_revision(config: Path, revision: int) -> None:
@@ -186,5 +206,5 @@ def test_a_measured_row_of_a_debug_run_lands_in_the_table_index_and_figure(tmp_p
     lines = (results / "README.md").read_text().splitlines()
     ours = [ln for ln in lines if f"| {row['commit']}, reproduction.csv |" in ln]
     assert len(ours) == 1 and "| 300 |" in ours[0] and "(2 ep., 300)" in ours[0], ours
-    assert "level with the published curve" in ours[0] or "ahead of" in ours[0]
+    assert "not compared: no evaluation with 5 episodes per goal" in ours[0]  # 2 per goal here
     assert (tmp_path / "fig" / "reproduction_pointmaze.png").stat().st_size > 5_000

@@ -22,6 +22,12 @@ COMMAND = "peg report --index docs/results --readme README.md"
 TOLERANCE = 0.02
 """How far apart two success rates may be and count as equal: the paper's values are read off
 its figure to +-0.02."""
+PROTOCOL_EPISODES = 5
+"""Episodes per goal an evaluation needs to be set against the paper (the original's protocol
+on Point Maze; a 1-episode mean of 11 goals moves in steps of 0.09)."""
+NEAR_ZERO = 0.10
+"""Below this, a single seed's success and the published curve both count as near 0: a few
+successful episodes out of 55 are not a lead."""
 _EVAL_FILE = re.compile(r"eval_(\d+)_episodes\.json")
 
 
@@ -81,8 +87,10 @@ def _reached(path: Path) -> int:
 
 
 def _best(measures: list[Measure]) -> Measure | None:
-    """The highest success; among equals the one with most episodes, then the latest."""
-    return max(measures, key=lambda m: (m.success, m.episodes, m.steps), default=None)
+    """The highest success among the evaluations with `PROTOCOL_EPISODES` per goal (among all
+    when there is none); among equals the one with most episodes, then the latest."""
+    key = lambda m: (m.episodes >= PROTOCOL_EPISODES, m.success, m.episodes, m.steps)  # noqa: E731
+    return max(measures, key=key, default=None)
 
 
 def entries(results: Path) -> list[Entry]:
@@ -168,25 +176,32 @@ def old_code(revision: int) -> str:
 
 
 def status(
-    ours: float | None, then: float | None, final: float | None, revision: int | None = None
+    ours: float | None,
+    then: float | None,
+    final: float | None,
+    revision: int | None = None,
+    episodes: int = PROTOCOL_EPISODES,
 ) -> str:
-    """In words: how our best measurement compares with the published numbers (rows of an
-    older `revision` are not compared: their code differs from the original's)."""
+    """In words: how our best measurement (with `episodes` per goal) compares with the
+    published numbers. Not compared: rows of an older `revision` (their code differs from the
+    original's) and evaluations with fewer than `PROTOCOL_EPISODES` per goal."""
     if revision is not None and revision < REVISION:
         return old_code(revision)
     if ours is None:
         return "no evaluation yet"
+    if episodes < PROTOCOL_EPISODES:
+        return f"not compared: no evaluation with {PROTOCOL_EPISODES} episodes per goal yet"
     if final is not None and ours >= final - TOLERANCE:
         return "reproduced"
     if then is None:
         if final is None:
             return "no published number"
         return "not reached; no published point at this budget"
+    if ours < NEAR_ZERO and then < NEAR_ZERO:
+        return f"level with the published curve, both near 0 (below {NEAR_ZERO}) at this budget"
     if ours > then + TOLERANCE:
         return "ahead of the published curve at equal steps"
     if ours >= then - TOLERANCE:
-        if then <= TOLERANCE:
-            return "level with the published curve, both near 0 at this budget"
         return "on the published curve at equal steps"
     return "behind the published curve at equal steps; see the diagnosis"
 
@@ -221,7 +236,10 @@ def render(results: Path, short: bool = False, prefix: str = "") -> str:
         cells += [f"{e.reached:,}", best, "-" if then is None else f"{then:.2f}"]
         if not short:
             cells.append(final_text)
-        text = status(None if e.best is None else e.best.success, then, final, e.revision)
+        if e.best is None:
+            text = status(None, then, final, e.revision)
+        else:
+            text = status(e.best.success, then, final, e.revision, e.best.episodes)
         if short:
             page = e.link.split(" ")[0]
             cells.append(f"{text} ([{page}]({prefix}{page}))")
