@@ -15,19 +15,12 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import subprocess
 import time
 from pathlib import Path
 
+from peg.run.rundir import lock_holder
+
 TICKS = os.sysconf("SC_CLK_TCK")
-
-
-def trainer_pid(run: Path) -> int | None:
-    """The pid of the `peg train` process writing RUN, if one is running."""
-    out = subprocess.run(
-        ["pgrep", "-f", f"peg train .*--logdir {run}( |$)"], capture_output=True, text=True
-    ).stdout.split()
-    return int(out[0]) if out else None
 
 
 def cpu_seconds(pid: int) -> float | None:
@@ -58,7 +51,7 @@ def sample(out: Path, runs: list[Path], every: float) -> None:
         alive = 0
         with out.open("a") as f:
             for run in runs:
-                pid = trainer_pid(run)
+                pid = lock_holder(run)
                 cpu = cpu_seconds(pid) if pid else None
                 if cpu is None:
                     continue

@@ -15,16 +15,13 @@ milestone reached has its row. Only reads the run directories.
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 from pathlib import Path
 
 from peg.report.index import write_index
 from peg.report.reproduction import append_row, measure_row, read_rows, run_identity
 from peg.run.checkpoint import Checkpointer
-
-sys.path.insert(0, str(Path(__file__).parent))
-from cpu_per_env_step import trainer_pid
+from peg.run.rundir import lock_holder
 
 
 def checkpoint_steps(run: Path) -> int | None:
@@ -71,7 +68,7 @@ def main() -> None:
     parser.add_argument("--poll", type=float, default=300.0, help="seconds between looks")
     ns = parser.parse_args()
     while True:
-        alive = [run for run in ns.runs if trainer_pid(run) is not None]
+        alive = [run for run in ns.runs if lock_holder(run) is not None]
         for run in ns.runs:
             while watch_once(run, ns):
                 pass

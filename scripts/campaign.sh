@@ -19,8 +19,9 @@ CAMPAIGN=(
   "pointmaze-novelty-s0|--env pointmaze --method novelty --novelty.generations 1 --preset cpu --seed 0"
 )
 
-running() {  # the pid training logdir $1, if any
-  pgrep -f -- "peg train .*--logdir $1( |$)" | head -1 || true
+running() {  # the pid of the peg train holding logdir $1's run lock, if any
+  .venv/bin/python -c 'import sys; from peg.run.rundir import lock_holder
+print(lock_holder(sys.argv[1]) or "")' "$1"
 }
 
 if [ "${1:-}" = "save" ]; then

@@ -1,6 +1,6 @@
 """One trainer per run directory (a second is refused, the first unharmed; a killed one leaves no
-stale lock), stops that take effect between two updates yet resume exactly, a one-line interrupt
-during start-up, and the progress line's ETA."""
+stale lock; `lock_holder` names the live one), stops that take effect between two updates yet
+resume exactly, a one-line interrupt during start-up, and the progress line's ETA."""
 
 from __future__ import annotations
 
@@ -22,6 +22,7 @@ from faultkit import (
 
 from peg.run.logger import read_metrics
 from peg.run.progress import rate_and_eta
+from peg.run.rundir import LOCK_NAME, lock_holder
 
 
 def _one_line(err: str) -> str:
@@ -48,6 +49,7 @@ def test_a_second_trainer_is_refused_and_the_first_keeps_its_files(reference_run
     assert second.returncode == 2
     line = _one_line(second.stderr)
     assert f"is in use by another peg train (pid {first.proc.pid})" in line
+    assert lock_holder(logdir) == first.proc.pid  # asked of the OS: the refused one changed nothing
     # Readers keep working on the locked, running directory.
     report = peg("report", str(logdir), "--out", str(tmp_path / "report"))
     assert report.returncode == 0, report.stderr
@@ -63,8 +65,12 @@ def test_a_killed_trainer_leaves_no_stale_lock(tmp_path):
     logdir = tmp_path / "run"
     run = Run(train_args(logdir, 200), pause="collect:30")
     assert run.wait_point("collect", 1)  # paused in its first collect, holding the lock
+    assert lock_holder(logdir) == run.proc.pid
     run.proc.kill()
     run.finish()
+    # The file still names the killed trainer, but nobody holds the lock.
+    assert (logdir / LOCK_NAME).read_text().strip() == str(run.proc.pid)
+    assert lock_holder(logdir) is None and lock_holder(tmp_path / "no-run") is None
     out = peg(*train_args(logdir, 200))
     assert out.returncode == 0, out.stderr
     TALLY["SIGKILLs survived"] += 1

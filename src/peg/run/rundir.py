@@ -6,6 +6,7 @@ from __future__ import annotations
 import fcntl
 import logging
 import os
+import struct
 import tempfile
 from pathlib import Path
 from typing import Any
@@ -293,6 +294,27 @@ def write_text_atomic(path: Path, text: str, intact: str) -> None:
     except OSError as e:
         tmp.unlink(missing_ok=True)
         raise WriteError(f"could not write {path} ({e.strerror or e}); {intact}") from e
+
+
+_FLOCK = "hhqqi4x"
+"""Linux's struct flock: l_type, l_whence, l_start, l_len, l_pid (and padding)."""
+
+
+def lock_holder(logdir: Path) -> int | None:
+    """The pid of the process holding `logdir`'s run lock (a live `peg train`), else None.
+
+    Only asks the OS (F_GETLK), so it never takes the lock, not even for an instant, and never
+    writes; a pid left in the file by a trainer that has ended is not a holder."""
+    try:
+        fd = os.open(Path(logdir) / LOCK_NAME, os.O_RDONLY)
+    except FileNotFoundError:
+        return None
+    try:
+        query = struct.pack(_FLOCK, fcntl.F_WRLCK, os.SEEK_SET, 0, 0, 0)
+        l_type, *_, pid = struct.unpack(_FLOCK, fcntl.fcntl(fd, fcntl.F_GETLK, query))
+    finally:
+        os.close(fd)
+    return None if l_type == fcntl.F_UNLCK else pid
 
 
 class RunLock:
