@@ -21,7 +21,7 @@ from faultkit import (
 )
 
 from peg.run.logger import read_metrics
-from peg.run.progress import rate_and_eta
+from peg.run.progress import Progress, rate_and_eta
 from peg.run.rundir import LOCK_NAME, lock_holder
 
 
@@ -118,3 +118,14 @@ def test_progress_eta_comes_from_the_rate_since_the_start():
     # Resumed at 1000 steps: the rate counts only the steps of this process.
     assert rate_and_eta(1500, 2000, (100.0, 1000), 200.0) == ("5", "0:01:40")
     assert rate_and_eta(2000, 2000, (0.0, 0), 10.0) == ("200", "0:00:00")
+
+
+def test_progress_eta_waits_for_training_and_ignores_the_prefills_rate():
+    progress = Progress(1000, prefill=100, enabled=False)
+    assert progress.rate_and_eta(0, 0.0) == ("-", "after prefill")
+    assert progress.rate_and_eta(50, 0.05) == ("1000", "after prefill")  # random actions: fast
+    assert progress.rate_and_eta(100, 0.1) == ("-", "-:--:--")  # training starts: a new rate
+    assert progress.rate_and_eta(200, 10.1) == ("10", "0:01:20")
+    resumed = Progress(1000, prefill=100, enabled=False)  # past the prefill: one phase
+    assert resumed.rate_and_eta(500, 0.0) == ("-", "-:--:--")
+    assert resumed.rate_and_eta(600, 10.0) == ("10", "0:00:40")

@@ -22,8 +22,11 @@ def rate_and_eta(steps: int, total: int, first: tuple[float, int], now: float) -
 
 
 class Progress:
-    def __init__(self, total: int, enabled: bool = True) -> None:
+    """The bar of one `peg train` process (`enabled=False`: none)."""
+
+    def __init__(self, total: int, prefill: int = 0, enabled: bool = True) -> None:
         self.total = total
+        self.prefill = prefill
         self._bar = None
         if enabled:
             self._bar = RichProgress(
@@ -39,14 +42,21 @@ class Progress:
                 "train", total=total, fps="-", success="-", eta="-:--:--"
             )
         self._first: tuple[float, int] | None = None
+        self._first_in_training = False
+
+    def rate_and_eta(self, steps: int, now: float) -> tuple[str, str]:
+        """`rate_and_eta` over the current phase: the random-action prefill is far faster than
+        training, so its rate says nothing of the time left; the ETA waits for training."""
+        training = steps >= self.prefill
+        if self._first is None or (training and not self._first_in_training):
+            self._first, self._first_in_training = (now, steps), training
+        fps, eta = rate_and_eta(steps, self.total, self._first, now)
+        return fps, eta if training else "after prefill"
 
     def update(self, steps: int, last_eval: dict[str, Any] | None) -> None:
         if self._bar is None:
             return
-        now = time.time()
-        if self._first is None:
-            self._first = (now, steps)
-        fps, eta = rate_and_eta(steps, self.total, self._first, now)
+        fps, eta = self.rate_and_eta(steps, time.time())
         success = "-" if not last_eval else f"{last_eval['success_mean']:.2f}"
         self._bar.update(self._task, completed=steps, fps=fps, success=success, eta=eta)
 

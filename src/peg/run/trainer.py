@@ -360,7 +360,7 @@ class Trainer:
         old_handlers = {
             s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)
         }
-        progress = Progress(cfg.steps, enabled=cfg.progress)
+        progress = Progress(cfg.steps, cfg.prefill, enabled=cfg.progress)
         progress.update(self.env_steps, self.last_eval)
         fps_t, fps_steps, fps_updates = time.time(), self.env_steps, self.updates
         try:
