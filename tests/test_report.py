@@ -149,6 +149,11 @@ def test_report_of_a_sweep_has_its_figures_tables_and_runs(sweep_report):
     finals = [float(r[-1]) for r in rows if r[-1] != "-"]
     assert len(finals) == len(ran) and finals == sorted(finals, reverse=True)
     status = {r[1]: r[-3] for r in rows}
+    starts = {r[1]: r[-4] for r in rows}
+    hosts = {r[1]: r[-5] for r in rows}
+    for t in trials:  # where each trial last started, and how often (sweep.json's attempts)
+        assert starts[t["name"]] == (str(len(t["attempts"])) if t["attempts"] else "-")
+        assert hosts[t["name"]] == (t["hostname"] or "-")
     for t in trials:
         if t["status"] == "failed":
             assert status[t["name"]] == f"failed: {t['error']}"

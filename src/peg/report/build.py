@@ -117,6 +117,8 @@ def _final_table(env: str, ranked: list[tuple[Group, Any]]) -> h.Html:
 
 
 def _sweep_table(sweep: Path, rows: list[dict[str, Any]], runs: dict[Path, Run]) -> h.Html:
+    """A sweep's trials, best final success first: swept fields, seed, the host of the latest
+    start and how many starts (retries after a lost node and resumes count), status."""
     keys = list(dict.fromkeys(k for row in rows for k in row.get("cell", {})))
     table_rows, classes = [], []
     entries = []
@@ -139,13 +141,16 @@ def _sweep_table(sweep: Path, rows: list[dict[str, Any]], runs: dict[Path, Run])
                 name,
                 *(h.text(row.get("cell", {}).get(k, "")) for k in keys),
                 row.get("seed", ""),
+                row.get("hostname") or "-",
+                len(row.get("attempts") or []) or "-",
                 f"{status}: {error}" if error else status,
                 final[0] if final else "-",
                 _fmt(final[1]) if final else "-",
             ]
         )
         classes.append("failed" if row.get("status") == "failed" else "")
-    headers = ["rank", "trial", *keys, "seed", "status", "env steps", "final success"]
+    headers = ["rank", "trial", *keys, "seed", "host", "starts", "status", "env steps"]
+    headers.append("final success")
     return h.table(headers, table_rows, classes)
 
 
