@@ -262,12 +262,8 @@ def test_goal_maps_of_long_runs_read_evenly_spaced_episodes(tmp_path):
         )
     found = goals_and_reached(tmp_path, max_episodes=4)
     assert found.index.tolist() == [0, 3, 6, 9]
-    assert found.goal[:, 1].tolist() == [0, 3, 6, 9] and found.reached[:, 0].tolist() == [
-        0,
-        3,
-        6,
-        9,
-    ]
+    assert found.goal[:, 1].tolist() == [0, 3, 6, 9]
+    assert found.reached[:, 0].tolist() == [0, 3, 6, 9]
     assert len(goals_and_reached(tmp_path).index) == 10
 
 

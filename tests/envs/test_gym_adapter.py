@@ -120,6 +120,7 @@ def test_robotics_envs_train_evaluate_and_resume(tmp_path: Path, capsys) -> None
     assert "gym.eval_goals was 2, now 3 (and 1 more)" in err and len(err) < 300, err
     assert main(["report", str(run)]) == 0
     assert (run / "report" / "report.html").is_file()
+    assert list((run / "report").rglob("goal_map.png"))  # 2-d goals: a goal map on the floor
 
 
 def test_robotics_env_passes_the_env_checker() -> None:

@@ -53,11 +53,35 @@ def test_logger_repairs_half_written_tail_and_keeps_it(tmp_path):
     assert (tmp_path / "metrics.jsonl.partial").read_text() == '{"step": 2, "a"\n'
 
 
-def _config(logdir, layout=None) -> None:
+def _config(logdir, layout=None, env="pointmaze") -> None:
     from peg.config import base_config
     from peg.run.rundir import write_config
 
-    write_config(logdir, base_config("pointmaze", ("debug",), layout))
+    write_config(logdir, base_config(env, ("debug",), layout))
+
+
+def test_reports_of_pixel_runs_have_goal_maps_and_other_envs_none(tmp_path):
+    """The goal map needs x-y states and goals: Point Maze runs have it, pixel ones too (their
+    episodes keep the underlying state and the goal vector); 3-Block Stack runs have none."""
+    import numpy as np
+
+    from peg.replay import Replay
+    from peg.report.build import make_report
+
+    for env in ("pointmaze-pixel", "stack3"):
+        _config(tmp_path / "runs" / env, env=env)
+        replay = Replay(10_000, tmp_path / "runs" / env / "replay")
+        replay.add(
+            {
+                "state": np.zeros((51, 2 if env != "stack3" else 14), np.float32),
+                "action": np.zeros((51, 2 if env != "stack3" else 4), np.float32),
+                "is_first": np.eye(1, 51, dtype=bool)[0],
+                "goal": np.ones(2 if env != "stack3" else 9, np.float32),
+            }
+        )
+    make_report([tmp_path / "runs"], tmp_path / "report")
+    maps = sorted(p.parent.name for p in (tmp_path / "report").rglob("goal_map.png"))
+    assert maps == ["pointmaze-pixel"]
 
 
 def test_goal_map_shows_goals_and_reached_positions(tmp_path):

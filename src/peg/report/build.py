@@ -8,6 +8,7 @@ the output directory beside report.html.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import shutil
@@ -17,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from peg.errors import PegError
+from peg.errors import PegError, RunDirError
 from peg.report import html as h
 from peg.report.collect import Group, Run, find_runs, group_runs
 from peg.report.curves import plot_groups, plot_per_goal
@@ -32,7 +33,9 @@ RUN_FIGURES = (
     ("open_loop.png", "open-loop world-model prediction of a replay episode"),
     ("memory.png", "replay bytes per env step"),
 )
-GOAL_MAP_ENVS = ("pointmaze",)
+GOAL_MAP_ENVS = ("pointmaze", "pointmaze-pixel")
+"""Envs whose goals and states begin with x-y on a map (`GoalEnv.position_map`); `gym:ID` runs
+have one too when their goals have two dimensions or more."""
 GOAL_MAP_EPISODES = 400
 """Episodes read per run for its goal map, evenly spaced (a 600k-step run has 12,000)."""
 
@@ -160,6 +163,10 @@ def _copy(src: Path, dst: Path) -> Path:
     return dst
 
 
+def _maybe_has_goal_map(run: Run) -> bool:
+    return run.env in GOAL_MAP_ENVS or run.env.startswith("gym:")
+
+
 def _run_section(run: Run, out: Path, draw_figures: bool) -> list[h.Html]:
     from peg.report.goal_map import plot_goal_maps
 
@@ -184,10 +191,13 @@ def _run_section(run: Run, out: Path, draw_figures: bool) -> list[h.Html]:
         dst = _copy(gif, here / gif.name)
         goal = gif.stem.removeprefix("eval_goal_")
         items.append(h.figure(dst.relative_to(out).as_posix(), f"evaluation episode, goal {goal}"))
-    if run.env in GOAL_MAP_ENVS and any((run.path / "replay").glob("ep-*.npz")):
-        dst = plot_goal_maps(
-            {run.slug: run.path}, here / "goal_map.png", max_episodes=GOAL_MAP_EPISODES
-        )
+    dst = None
+    if _maybe_has_goal_map(run) and any((run.path / "replay").glob("ep-*.npz")):
+        with contextlib.suppress(RunDirError):  # a gym env with 1-d goals: no x-y map
+            dst = plot_goal_maps(
+                {run.slug: run.path}, here / "goal_map.png", max_episodes=GOAL_MAP_EPISODES
+            )
+    if dst is not None:
         items.append(
             h.figure(
                 dst.relative_to(out).as_posix(),

@@ -121,11 +121,11 @@ def plot_goal_maps(
     steps (a run that has not got there yet shows an empty map saying so); otherwise `windows`
     equal windows of training time over at most `max_episodes` episodes, evenly spaced."""
     columns = len(at_steps) if at_steps is not None else windows
+    maps = [run_map(logdir) for logdir in runs.values()]  # raises before a figure is open
     fig, axes = plt.subplots(
         len(runs), columns, figsize=(3 * columns, 3.1 * len(runs)), squeeze=False
     )
-    for row, (label, logdir) in zip(axes, runs.items(), strict=True):
-        background, extent = run_map(logdir)
+    for row, (label, logdir), (background, extent) in zip(axes, runs.items(), maps, strict=True):
         ends = episode_ends(logdir)
         panels: list[tuple[GoalEpisodes | None, str]] = []
         if at_steps is not None:
