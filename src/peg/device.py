@@ -57,16 +57,24 @@ def autocast(device: torch.device, precision: str) -> contextlib.AbstractContext
     return contextlib.nullcontext()
 
 
+def dynamo_settings(config: object) -> dict[str, bool]:
+    """The dynamo settings of `compile_objectives`, those that `config` (torch._dynamo.config)
+    has: a torch without the second one (older releases) breaks the graph at the side effect
+    instead, and that part runs eagerly."""
+    settings = {
+        # A graph that fails to compile falls back to eager instead of raising.
+        "suppress_errors": True,
+        # With recomputed rollouts, the actor's entropy leaves each checkpointed step through a
+        # list (ActorCritic.imagine); the compiled backward recomputes without side effects.
+        "skip_fwd_side_effects_in_bwd_under_checkpoint": True,
+    }
+    return {name: value for name, value in settings.items() if hasattr(config, name)}
+
+
 def compile_objectives(*behaviours: nn.Module) -> None:
     """`torch.compile` each behaviour's `objective` (its imagined rollout, rewards and actor
     loss) as one graph, in place; parameters and checkpoints are unchanged. A graph that fails
     to compile runs eagerly. The dynamo settings below hold only while an objective runs."""
-    settings = torch._dynamo.config.patch(
-        # A graph that fails to compile falls back to eager instead of raising.
-        suppress_errors=True,
-        # With recomputed rollouts, the actor's entropy leaves each checkpointed step through a
-        # list (ActorCritic.imagine); the compiled backward recomputes without side effects.
-        skip_fwd_side_effects_in_bwd_under_checkpoint=True,
-    )
+    settings = torch._dynamo.config.patch(**dynamo_settings(torch._dynamo.config))
     for behaviour in behaviours:
         behaviour.objective = settings(torch.compile(behaviour.objective, dynamic=False))

@@ -68,3 +68,18 @@ def _check_compiled(debug_cfg, maze, monkeypatch, recompute: bool, device: torch
     assert not torch._dynamo.config.suppress_errors  # set only while an objective runs
     changed = [not torch.equal(a, p) for a, p in zip(before, compiled.parameters(), strict=True)]
     assert sum(changed) > len(changed) // 2
+
+
+def test_dynamo_settings_leave_out_what_this_torch_lacks():
+    """Older torch releases lack the checkpoint side-effect setting; patching a setting that
+    does not exist raises, so it is only passed where it exists."""
+    from types import SimpleNamespace
+
+    from peg.device import dynamo_settings
+
+    old = SimpleNamespace(suppress_errors=False)
+    assert dynamo_settings(old) == {"suppress_errors": True}
+    new = SimpleNamespace(suppress_errors=False, skip_fwd_side_effects_in_bwd_under_checkpoint=0)
+    assert len(dynamo_settings(new)) == 2
+    with torch._dynamo.config.patch(**dynamo_settings(torch._dynamo.config)):
+        assert torch._dynamo.config.suppress_errors
