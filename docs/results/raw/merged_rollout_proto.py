@@ -5,6 +5,9 @@ imagination as one RSSM rollout over 2 x 400 rows, against the two separate roll
 The merged variant here is written out for the measurement only (its loss weights and clipping
 are simplified); the project did not adopt it because it was not faster.
 Run: OMP_NUM_THREADS=1 .venv/bin/python docs/results/raw/merged_rollout_proto.py
+It ran on commit 881cb63 (speed.md) and reads that code's internals (the metrics' `_embed`,
+since removed): to rerun it, use a worktree of 881cb63 (`git worktree add W 881cb63`, then
+`PYTHONPATH=W/src`).
 """
 import time, statistics, torch
 from peg.agent import Agent, obs_spec
