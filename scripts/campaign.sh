@@ -13,6 +13,12 @@ ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
 RUNS="${PEG_CAMPAIGN_DIR:-runs/repro}"
 STEPS=400000
+# The code every campaign run trains and is evaluated with, a worktree of one commit, so that
+# later commits to main never enter a curve. The runs started on b2381fa; training and
+# evaluation are the same at this commit (`git diff b2381fa f071ba7 -- src/peg` changes reports,
+# the run lock, the progress line, config writes and a --compile setting only).
+CODE_COMMIT=f071ba7
+CODE="$(realpath -m "${RUNS}-code")"
 # name | peg train arguments (besides --logdir and --steps)
 CAMPAIGN=(
   "pointmaze-peg-s0|--env pointmaze --method peg --preset cpu --seed 0"
@@ -57,12 +63,17 @@ fi
 if [ "${1:-}" != "status" ]; then
   bash scripts/bootstrap.sh ""
   mkdir -p "$RUNS"
+  [ -d "$CODE" ] || git worktree add --detach "$CODE" "$CODE_COMMIT" >/dev/null
+  if [ "$(git -C "$CODE" rev-parse HEAD)" != "$(git rev-parse "$CODE_COMMIT^{commit}")" ]; then
+    echo "campaign.sh: $CODE is not a worktree of $CODE_COMMIT; nothing started" >&2
+    exit 1
+  fi
   for entry in "${CAMPAIGN[@]}"; do
     name="${entry%%|*}"; args="${entry#*|}"; dir="$RUNS/$name"
     if [ -n "$(running "$dir")" ]; then continue; fi
     # shellcheck disable=SC2086  # args is a list of flags
-    OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 setsid nice -n 19 \
-      .venv/bin/peg train $args --steps "$STEPS" --logdir "$dir" \
+    PYTHONPATH="$CODE/src" OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 setsid nice -n 19 \
+      .venv/bin/python -m peg.cli train $args --steps "$STEPS" --logdir "$dir" \
       >>"$RUNS/$name.log" 2>&1 </dev/null &
     echo "started $name (pid $!)"
   done
@@ -70,8 +81,8 @@ if [ "${1:-}" != "status" ]; then
   # One evaluation (5 episodes per goal) per 5e4 env steps of each run into reproduction.csv.
   if ! pgrep -f "benchmarks/reproduction_watch.py" >/dev/null; then
     dirs=(); for entry in "${CAMPAIGN[@]}"; do dirs+=("$RUNS/${entry%%|*}"); done
-    OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 setsid nice -n 19 \
-      .venv/bin/python benchmarks/reproduction_watch.py "${dirs[@]}" \
+    PYTHONPATH="$CODE/src" OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 setsid nice -n 19 \
+      .venv/bin/python "$CODE/benchmarks/reproduction_watch.py" "${dirs[@]}" \
       >>"$RUNS/reproduction_watch.log" 2>&1 </dev/null &
     echo "started the reproduction watcher (pid $!)"
   fi
