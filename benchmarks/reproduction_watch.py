@@ -5,8 +5,10 @@
 
 Every --poll seconds, for each run: when its latest checkpoint has reached a multiple M of
 --every env steps and the table has no `peg` row of that run (env, method, seed) in
-[M, M + every), the checkpoint is evaluated with --episodes per goal and its row appended (the
-row states the checkpoint's own env steps, at most one checkpoint interval past M). After an
+[M, M + every), that checkpoint is copied with the run's config.yaml to --keep/RUN_NAME-M/ (a
+run directory of its own, which the probes can read after the run has moved on: the reach at
+1e5 and 2e5 of the stop rule), evaluated there with --episodes per goal, and its row appended
+(the row states the checkpoint's own env steps, at most one checkpoint interval past M). After an
 append the results index (docs/results/README.md and the README's table) is regenerated, so
 the tree stays consistent with the data. Exits once no trainer writes any of the runs and every
 milestone reached has its row. Only reads the run directories.
@@ -15,6 +17,7 @@ milestone reached has its row. Only reads the run directories.
 from __future__ import annotations
 
 import argparse
+import shutil
 import time
 from pathlib import Path
 
@@ -28,6 +31,24 @@ def checkpoint_steps(run: Path) -> int | None:
     """Env steps of the run's latest checkpoint (None before the first)."""
     state = Checkpointer(run / "checkpoints").load_latest(map_location="cpu")
     return None if state is None else int(state["counters"]["env_steps"])
+
+
+def keep_checkpoint(run: Path, into: Path) -> Path | None:
+    """`into` made a run directory holding a copy of the run's newest checkpoint and its
+    config.yaml (an earlier, unfinished copy is replaced); None if there is no checkpoint."""
+    newest = Checkpointer(run / "checkpoints").paths()
+    if not newest:
+        return None
+    if into.exists():
+        shutil.rmtree(into)
+    (into / "checkpoints").mkdir(parents=True)
+    shutil.copyfile(run / "config.yaml", into / "config.yaml")
+    try:  # the trainer removes a checkpoint two saves later; copied first, then renamed
+        shutil.copyfile(newest[-1], into / "checkpoints" / f"{newest[-1].name}.tmp")
+    except FileNotFoundError:
+        return None
+    (into / "checkpoints" / f"{newest[-1].name}.tmp").rename(into / "checkpoints" / newest[-1].name)
+    return into
 
 
 def has_row(rows: list[dict[str, str]], like: dict[str, str], low: int, high: int) -> bool:
@@ -49,7 +70,10 @@ def watch_once(run: Path, ns: argparse.Namespace) -> bool:
     rows = read_rows(ns.csv) if ns.csv.exists() else []
     if has_row(rows, run_identity(run), milestone, milestone + ns.every):
         return False
-    row = measure_row(run, ns.episodes, ns.seed)
+    kept = keep_checkpoint(run, ns.keep / f"{run.name}-{milestone}")
+    if kept is None:
+        return False
+    row = measure_row(kept, ns.episodes, ns.seed)
     append_row(ns.csv, row)
     write_index(ns.results, ns.readme)
     print(f"{run}: {row['env_steps']} env steps, success {row['success_mean']}", flush=True)
@@ -66,6 +90,12 @@ def main() -> None:
     parser.add_argument("--results", type=Path, default=Path("docs/results"))
     parser.add_argument("--readme", type=Path, default=Path("README.md"))
     parser.add_argument("--poll", type=float, default=300.0, help="seconds between looks")
+    parser.add_argument(
+        "--keep",
+        type=Path,
+        default=Path("runs/milestones"),
+        help="where each evaluated milestone checkpoint is kept",
+    )
     ns = parser.parse_args()
     while True:
         alive = [run for run in ns.runs if lock_holder(run) is not None]
