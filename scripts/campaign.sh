@@ -15,9 +15,9 @@ RUNS="${PEG_CAMPAIGN_DIR:-runs/repro}"
 STEPS=400000
 # The code every campaign run trains and is evaluated with, a worktree of one commit, so that
 # later commits to main never enter a curve. The runs started on b2381fa; training and
-# evaluation are the same at this commit (`git diff b2381fa f071ba7 -- src/peg` changes reports,
+# evaluation are the same at this commit (`git diff b2381fa f6871c1 -- src/peg` changes reports,
 # the run lock, the progress line, config writes and a --compile setting only).
-CODE_COMMIT=f071ba7
+CODE_COMMIT=f6871c1
 CODE="$(realpath -m "${RUNS}-code")"
 # name | peg train arguments (besides --logdir and --steps)
 CAMPAIGN=(
@@ -64,9 +64,14 @@ if [ "${1:-}" != "status" ]; then
   bash scripts/bootstrap.sh ""
   mkdir -p "$RUNS"
   [ -d "$CODE" ] || git worktree add --detach "$CODE" "$CODE_COMMIT" >/dev/null
+  # CODE_COMMIT moves only by an edit of this file that keeps training and evaluation as they
+  # were (see above); the worktree follows it when it is clean.
   if [ "$(git -C "$CODE" rev-parse HEAD)" != "$(git rev-parse "$CODE_COMMIT^{commit}")" ]; then
-    echo "campaign.sh: $CODE is not a worktree of $CODE_COMMIT; nothing started" >&2
-    exit 1
+    if [ -n "$(git -C "$CODE" status --porcelain --untracked-files=no)" ]; then
+      echo "campaign.sh: $CODE has local changes; it must be a clean worktree of $CODE_COMMIT" >&2
+      exit 1
+    fi
+    git -C "$CODE" checkout -q --detach "$CODE_COMMIT"
   fi
   for entry in "${CAMPAIGN[@]}"; do
     name="${entry%%|*}"; args="${entry#*|}"; dir="$RUNS/$name"
@@ -83,6 +88,7 @@ if [ "${1:-}" != "status" ]; then
     dirs=(); for entry in "${CAMPAIGN[@]}"; do dirs+=("$RUNS/${entry%%|*}"); done
     PYTHONPATH="$CODE/src" OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 setsid nice -n 19 \
       .venv/bin/python "$CODE/benchmarks/reproduction_watch.py" "${dirs[@]}" \
+      --keep "${RUNS}-milestones" \
       >>"$RUNS/reproduction_watch.log" 2>&1 </dev/null &
     echo "started the reproduction watcher (pid $!)"
   fi
