@@ -200,6 +200,23 @@ def test_a_measured_row_of_a_debug_run_lands_in_the_table_index_and_figure(tmp_p
     bad = subprocess.run([*row_cmd, "--episodes", "0"], capture_output=True, text=True)
     assert bad.returncode == 2 and "--episodes must be a positive integer" in bad.stderr
 
+    # The campaign's watcher: one row per milestone, measured on a kept copy of the checkpoint.
+    watched = tmp_path / "watched.csv"
+    watched.write_text(before)
+    watch = [sys.executable, str(ROOT / "benchmarks" / "reproduction_watch.py"), str(run)]
+    watch += ["--every", "200", "--episodes", "1", "--csv", str(watched), "--poll", "0"]
+    watch += ["--results", str(results), "--readme", str(tmp_path / "README.md")]
+    watch += ["--keep", str(tmp_path / "kept")]
+    for _ in range(2):  # the second pass finds the milestone's row and adds nothing
+        done = subprocess.run(watch, capture_output=True, text=True, timeout=300)
+        assert done.returncode == 0, done.stderr
+    rows = list(csv.DictReader(watched.open()))
+    assert len(rows) == len(before.splitlines()) and rows[-1]["env_steps"] == "300"
+    kept = tmp_path / "kept" / "run-200"
+    ckpt = sorted((run / "checkpoints").glob("ckpt-*.pt"))[-1]
+    assert (kept / "checkpoints" / ckpt.name).read_bytes() == ckpt.read_bytes()
+    assert (kept / "config.yaml").read_bytes() == (run / "config.yaml").read_bytes()
+
     done = _peg("report", "--index", "docs/results", "--reproduction", str(table), "--out",
                 "fig", cwd=tmp_path)  # fmt: skip
     assert done.returncode == 0, done.stderr
