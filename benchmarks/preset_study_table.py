@@ -18,7 +18,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 from cpu_per_env_step import summary
 
 
-def _lines(path: Path) -> list[dict]:
+def jsonl_lines(path: Path) -> list[dict]:
     return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
 
 
@@ -35,9 +35,9 @@ def reach(rings: list[dict], level: float = 0.5) -> int:
 
 def column(run_dir: Path, coverage: dict, cpu: float | None) -> dict[str, str]:
     """One run's cells of the table."""
-    explorer = {r["actions"]: r for r in _lines(run_dir / "explorer.jsonl") if "actions" in r}
+    explorer = {r["actions"]: r for r in jsonl_lines(run_dir / "explorer.jsonl") if "actions" in r}
     policy, rand = explorer["policy sample"], explorer["uniform random"]
-    d = _lines(run_dir / "distance.jsonl")[0]
+    d = jsonl_lines(run_dir / "distance.jsonl")[0]
     eval5 = json.loads((run_dir / "eval_5_episodes.json").read_text())
     at = coverage["coverage_at"]
     return {
@@ -48,7 +48,7 @@ def column(run_dir: Path, coverage: dict, cpu: float | None) -> dict[str, str]:
             str(round(100 * at[k])) if k in at else "-" for k in ("10000", "25000")
         ),
         "reach: cells from start, same-cell success >= 0.5 at every distance": str(
-            reach(_lines(run_dir / "rings.jsonl"))
+            reach(jsonl_lines(run_dir / "rings.jsonl"))
         ),
         "explorer reward per step, policy / random actions": (
             f"{policy['intrinsic_reward_per_step']:.4f} / {rand['intrinsic_reward_per_step']:.4f}"

@@ -8,7 +8,9 @@ Every --poll seconds, for each run: when its latest checkpoint has reached a mul
 [M, M + every), that checkpoint is copied with the run's config.yaml to --keep/RUN_NAME-M/ (a
 run directory of its own, which the probes can read after the run has moved on: the reach at
 1e5 and 2e5 of the stop rule), evaluated there with --episodes per goal, and its row appended
-(the row states the checkpoint's own env steps, at most one checkpoint interval past M). After an
+(the row states the checkpoint's own env steps, at most one checkpoint interval past M), and the
+achiever's reach is measured there too (`eval_distances.py --rings` into RUN_NAME-M/rings.jsonl,
+about 10 CPU seconds). After an
 append the results index (docs/results/README.md and the README's table) is regenerated, so
 the tree stays consistent with the data. Exits once no trainer writes any of the runs and every
 milestone reached has its row. Only reads the run directories.
@@ -18,6 +20,8 @@ from __future__ import annotations
 
 import argparse
 import shutil
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -74,6 +78,9 @@ def watch_once(run: Path, ns: argparse.Namespace) -> bool:
     if kept is None:
         return False
     row = measure_row(kept, ns.episodes, ns.seed)
+    with open(kept / "rings.jsonl", "w") as out:
+        probe = [sys.executable, str(Path(__file__).parent / "eval_distances.py"), str(kept)]
+        subprocess.run([*probe, "--rings"], stdout=out, check=True)
     append_row(ns.csv, row)
     write_index(ns.results, ns.readme)
     print(f"{run}: {row['env_steps']} env steps, success {row['success_mean']}", flush=True)

@@ -38,6 +38,10 @@ if [ "${1:-}" = "save" ]; then
     mkdir -p "$SAVE/$name"
     cp "$dir/config.yaml" "$dir/metrics.jsonl" "$SAVE/$name/"
     cp "$RUNS/$name.log" "$SAVE/$name/train.log"
+    for rings in "${RUNS}-milestones/$name"-*/rings.jsonl; do  # the reach at each milestone
+      [ -f "$rings" ] || continue
+      step="${rings%/rings.jsonl}"; cp "$rings" "$SAVE/$name/rings_${step##*-}.jsonl"
+    done
   done
   [ -f "$RUNS/reproduction_watch.log" ] && cp "$RUNS/reproduction_watch.log" "$SAVE/"
   # Coverage over time against random actions for as many steps as the longest run, and the
@@ -53,6 +57,7 @@ print(max((episode_ends(d) or [(0, None, 0)])[-1][2] for d in sys.argv[1:]))' "$
     .venv/bin/python benchmarks/maze_coverage.py "$SAVE/coverage.png" "${labels[@]}" \
       --at 10000 25000 50000 100000 150000 200000 300000 400000 --random "$longest" \
       --json "$SAVE/coverage.json" >/dev/null
+    .venv/bin/python benchmarks/stop_rule.py "$SAVE" >"$SAVE/stop_rule.md"
     .venv/bin/peg report "${runs[@]}" --goal-maps 100000 200000 400000 --out "$SAVE" >/dev/null
   fi
   .venv/bin/peg report --index docs/results --readme README.md >/dev/null  # the index reads raw/

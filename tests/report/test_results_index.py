@@ -216,6 +216,8 @@ def test_a_measured_row_of_a_debug_run_lands_in_the_table_index_and_figure(tmp_p
     ckpt = sorted((run / "checkpoints").glob("ckpt-*.pt"))[-1]
     assert (kept / "checkpoints" / ckpt.name).read_bytes() == ckpt.read_bytes()
     assert (kept / "config.yaml").read_bytes() == (run / "config.yaml").read_bytes()
+    rings = [json.loads(line) for line in (kept / "rings.jsonl").read_text().splitlines()]
+    assert rings[0]["cells_from_start"] == 0 and all(r["env_steps"] == 300 for r in rings)
 
     done = _peg("report", "--index", "docs/results", "--reproduction", str(table), "--out",
                 "fig", cwd=tmp_path)  # fmt: skip
@@ -225,3 +227,34 @@ def test_a_measured_row_of_a_debug_run_lands_in_the_table_index_and_figure(tmp_p
     assert len(ours) == 1 and "| 300 |" in ours[0] and "(2 ep., 300)" in ours[0], ours
     assert "not compared: no evaluation with 5 episodes per goal" in ours[0]  # 2 per goal here
     assert (tmp_path / "fig" / "reproduction_pointmaze.png").stat().st_size > 5_000
+
+
+def test_stop_rule_from_coverage_and_reach_at_two_milestones(tmp_path):
+    """benchmarks/stop_rule.py: stop only when coverage is not 5 cells ahead of random actions
+    and the reach has not grown between the two steps."""
+    at = {"100000": 0.55, "200000": 0.60}
+    runs = {"peg-s0": (0.61, 3, 3), "novelty-s0": (0.70, 3, 3), "other-s0": (0.60, 2, 4)}
+    coverage = [{"run": "random actions", "coverage_at": at}]
+    for name, (cells, reach_then, reach_now) in runs.items():
+        coverage.append({"run": name, "coverage_at": {"100000": 0.5, "200000": cells}})
+        for step, reached in (("100000", reach_then), ("200000", reach_now)):
+            rings = [
+                {"cells_from_start": d, "success_same_cell_mean": 1.0 if d <= reached else 0.0}
+                for d in range(8)
+            ]
+            folder = tmp_path / f"pointmaze-{name}"
+            folder.mkdir(exist_ok=True)
+            (folder / f"rings_{step}.jsonl").write_text(
+                "".join(json.dumps(r) + "\n" for r in rings)
+            )
+    (tmp_path / "coverage.json").write_text(json.dumps(coverage))
+    done = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "stop_rule.py"), str(tmp_path)],
+        capture_output=True,
+        text=True,
+    )
+    assert done.returncode == 0, done.stderr
+    rows = {line.split(" | ")[0].strip("| "): line for line in done.stdout.splitlines()[2:]}
+    assert "| 50 / 61 | 55 / 60 | 3 / 3 | stop and diagnose" in rows["peg-s0"]
+    assert "go on (coverage clearly ahead of random)" in rows["novelty-s0"]
+    assert "go on (reach grown)" in rows["other-s0"]

@@ -1,0 +1,72 @@
+"""Issue 24's stop rule for the reproduction campaign, from the data committed under DIR.
+
+    python benchmarks/stop_rule.py docs/results/raw/issue24-campaign [--at 100000 200000]
+
+DIR is what `scripts/campaign.sh save` keeps: coverage.json (cells visited by each run and by
+random actions at the --at steps) and per run NAME/rings_STEPS.jsonl (the achiever's reach, by
+`eval_distances.py --rings` on the milestone checkpoint). The rule, at the second step: stop
+when the run's coverage is not clearly ahead of random actions (fewer than MARGIN more cells)
+and its reach has not grown since the first step. Prints a Markdown table, one row per run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from preset_study_table import jsonl_lines, reach
+
+MARGIN = 0.05
+"""'Clearly ahead' of random actions: at least this fraction of the maze's cells more (5 of the
+shipped maze's 100)."""
+
+
+def verdict(coverage: float, random: float, reach_then: int, reach_now: int) -> str:
+    """The stop rule in words (coverage as fractions of the maze's cells)."""
+    ahead = coverage - random >= MARGIN
+    grown = reach_now > reach_then
+    if ahead or grown:
+        why = " and ".join(
+            [*(["coverage clearly ahead of random"] * ahead), *(["reach grown"] * grown)]
+        )
+        return f"go on ({why})"
+    return "stop and diagnose (coverage not clearly ahead of random, reach not grown)"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("dir", type=Path)
+    parser.add_argument("--at", type=int, nargs=2, default=[100_000, 200_000])
+    ns = parser.parse_args()
+    first, second = ns.at
+    rows = json.loads((ns.dir / "coverage.json").read_text())
+    chance = next(r for r in rows if r["run"] == "random actions")["coverage_at"]
+    print(
+        f"| run | % of maze cells visited at {first:,} / {second:,} | random actions | "
+        f"reach at {first:,} / {second:,} | stop rule at {second:,} |"
+    )
+    print("|---|---|---|---|---|")
+    for row in rows:
+        if row["run"] == "random actions":
+            continue
+        name = f"pointmaze-{row['run']}"
+        cells = [row["coverage_at"].get(str(s)) for s in (first, second)]
+        rand = [chance.get(str(s)) for s in (first, second)]
+        rings = [ns.dir / name / f"rings_{s}.jsonl" for s in (first, second)]
+        reached = [reach(jsonl_lines(p)) if p.exists() else None for p in rings]
+        if None in (*cells, *rand, *reached):
+            rule = f"not at {second:,} env steps yet"
+        else:
+            rule = verdict(cells[1], rand[1], reached[0], reached[1])
+
+        def pair(values: list, scale: int = 1) -> str:
+            return " / ".join("-" if v is None else f"{round(v * scale)}" for v in values)
+
+        print(
+            f"| {row['run']} | {pair(cells, 100)} | {pair(rand, 100)} | {pair(reached)} | {rule} |"
+        )
+
+
+if __name__ == "__main__":
+    main()
