@@ -105,7 +105,7 @@ for entry in "${CAMPAIGN[@]}"; do
 import json, sys
 from pathlib import Path
 logdir, name, pid = Path(sys.argv[1]), sys.argv[2], sys.argv[3]
-steps, success = 0, None
+steps, success, clock = 0, None, []
 metrics = logdir / "metrics.jsonl"
 if metrics.exists():
     for line in metrics.read_text().splitlines():
@@ -116,8 +116,21 @@ if metrics.exists():
         steps = max(steps, int(event.get("step", 0)))
         if "eval/success_mean" in event:
             success = (event["step"], event["eval/success_mean"])
+        if "time/elapsed" in event:  # training wall time, summed over resumes
+            clock.append((event["time/elapsed"], int(event["step"])))
 state = f"running (pid {pid})" if pid else "stopped"
 last = "no evaluation yet" if success is None else f"success {success[1]:.2f} at {success[0]}"
-print(f"{name}: {state}, {steps} env steps logged, {last}")
+pace = ""
+recent = [c for c in clock if clock and c[0] >= clock[-1][0] - 3600]  # the last training hour
+if len(recent) > 1 and recent[-1][0] > recent[0][0]:
+    rate = (recent[-1][1] - recent[0][1]) / (recent[-1][0] - recent[0][0])
+    milestone = (steps // 50_000 + 1) * 50_000
+    if rate > 0:
+        pace = (
+            f"; {rate:.1f} env steps/s over the last training hour: {milestone:,} in "
+            f"{(milestone - steps) / rate / 3600:.1f} h, 400,000 in "
+            f"{(400_000 - steps) / rate / 3600:.1f} h of training"
+        )
+print(f"{name}: {state}, {steps} env steps logged, {last}{pace}")
 EOF
 done
