@@ -5,9 +5,10 @@
 #   scripts/campaign.sh           start/resume every run and the reproduction watcher, then print
 #                                 the status
 #   scripts/campaign.sh status    only print the status
-#   scripts/campaign.sh save      copy what the results need (config.yaml, metrics.jsonl, logs)
-#                                 to docs/results/raw/issue24-campaign/ and regenerate the results
-#                                 index, for committing
+#   scripts/campaign.sh save      copy what the results need (config.yaml, metrics.jsonl, logs,
+#                                 the reach at each milestone) to docs/results/raw/issue24-campaign/
+#                                 with coverage, goal maps and the stop rule's table, and redraw
+#                                 the results index and the reproduction figure, for committing
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
@@ -61,6 +62,8 @@ print(max((episode_ends(d) or [(0, None, 0)])[-1][2] for d in sys.argv[1:]))' "$
     .venv/bin/peg report "${runs[@]}" --goal-maps 100000 200000 400000 --out "$SAVE" >/dev/null
   fi
   .venv/bin/peg report --index docs/results --readme README.md >/dev/null  # the index reads raw/
+  .venv/bin/peg report --reproduction docs/results/reproduction.csv --out docs/results/pointmaze \
+    >/dev/null  # ours against the paper's points
   echo "saved to $SAVE (results index regenerated)"
   exit 0
 fi
