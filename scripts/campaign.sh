@@ -56,9 +56,10 @@ if [ "${1:-}" = "save" ]; then
     longest=$(.venv/bin/python -c 'import sys; from peg.report.goal_map import episode_ends
 print(max((episode_ends(d) or [(0, None, 0)])[-1][2] for d in sys.argv[1:]))' "${runs[@]}")
     .venv/bin/python benchmarks/maze_coverage.py "$SAVE/coverage.png" "${labels[@]}" \
-      --at 10000 25000 50000 100000 150000 200000 300000 400000 --random "$longest" \
+      --at 10000 25000 50000 100000 150000 200000 250000 300000 350000 400000 --random "$longest" \
       --json "$SAVE/coverage.json" >/dev/null
     .venv/bin/python benchmarks/stop_rule.py "$SAVE" >"$SAVE/stop_rule.md"
+    .venv/bin/python benchmarks/campaign_table.py "$SAVE" --page docs/results/pointmaze.md
     .venv/bin/peg report "${runs[@]}" --goal-maps 100000 200000 400000 --out "$SAVE" >/dev/null
   fi
   .venv/bin/peg report --index docs/results --readme README.md >/dev/null  # the index reads raw/

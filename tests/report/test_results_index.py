@@ -62,6 +62,22 @@ def test_committed_index_and_readme_tables_are_regenerated_exactly(tmp_path):
     )
 
 
+def test_the_campaign_table_on_pointmaze_md_is_regenerated_exactly(tmp_path):
+    page = tmp_path / "pointmaze.md"
+    shutil.copyfile(RESULTS / "pointmaze.md", page)
+    campaign = RESULTS / "raw" / "issue24-campaign"
+    script = [sys.executable, str(ROOT / "benchmarks" / "campaign_table.py"), str(campaign)]
+    done = subprocess.run(
+        [*script, "--page", str(page), "--csv", str(RESULTS / "reproduction.csv")],
+        capture_output=True,
+        text=True,
+    )
+    assert done.returncode == 0, done.stderr
+    assert page.read_text() == (RESULTS / "pointmaze.md").read_text(), (
+        "docs/results/pointmaze.md's campaign table is stale: run scripts/campaign.sh save"
+    )
+
+
 def test_paper_rows_match_the_published_finals():
     rows = read_rows(RESULTS / "reproduction.csv")
     assert all(r["episodes_per_goal"] == "1" for r in rows if r["source"] == "paper")

@@ -274,10 +274,10 @@ def _links(link: str, prefix: str) -> str:
     return out + (" " + rest.replace("](", f"]({prefix}") if rest else "")
 
 
-def replace_block(page: Path, table: str) -> str:
-    """The text of `page` with the generated block replaced by `table`."""
+def replace_block(page: Path, table: str, command: str = COMMAND) -> str:
+    """The text of `page` with the block that `command` generates replaced by `table`."""
     text = Path(page).read_text()
-    begin = BEGIN.format(command=COMMAND)
+    begin = BEGIN.format(command=command)
     if begin not in text or END not in text:
         raise PegError(f"{page} has no generated results block ({begin} ... {END})")
     head, rest = text.split(begin, 1)

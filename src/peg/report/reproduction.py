@@ -176,8 +176,8 @@ def plot_reproduction(rows: list[Row], out: Path) -> list[Path]:
                 )
                 steps, values = curve(rows, env, method, "peg")
                 seeds = len({r["seed"] for r in ours})
-                label = f"{method}: peg (mean of {seeds} seed{'s' * (seeds > 1)})"
-                ax.plot(steps, values, "-", color=color, lw=2, label=label)
+                label = f"{method}: ours (mean of {seeds} seed{'s' * (seeds > 1)})"
+                ax.plot(steps, values, "-s", color=color, lw=2, ms=4, label=label)
         ax.set_xlabel("env steps")
         ax.set_ylabel("mean success over the evaluation goals")
         ax.set_ylim(-0.02, 1.02)
