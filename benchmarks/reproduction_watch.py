@@ -6,14 +6,14 @@
 Every --poll seconds, for each run: when its latest checkpoint has reached a multiple M of
 --every env steps and the table has no `peg` row of that run (env, method, seed) in
 [M, M + every), that checkpoint is copied with the run's config.yaml to --keep/RUN_NAME-M/ (a
-run directory of its own, which the probes can read after the run has moved on: the reach at
-1e5 and 2e5 of the stop rule), evaluated there with --episodes per goal, and its row appended
-(the row states the checkpoint's own env steps, at most one checkpoint interval past M), and the
-achiever's reach is measured there too (`eval_distances.py --rings` into RUN_NAME-M/rings.jsonl,
-about 10 CPU seconds). After an
-append the results index (docs/results/README.md and the README's table) is regenerated, so
-the tree stays consistent with the data. Exits once no trainer writes any of the runs and every
-milestone reached has its row. Only reads the run directories.
+run directory of its own, which the probes can read after the run has moved on), evaluated
+there with --episodes per goal and its row appended (the row states the checkpoint's own env
+steps, at most one checkpoint interval past M); the achiever's reach is measured there too
+(`eval_distances.py --rings` into RUN_NAME-M/rings.jsonl, about 10 CPU seconds). After an
+append the results index (docs/results/README.md and the README's table) is regenerated;
+pointmaze.md's campaign table and the figure are redrawn by `scripts/campaign.sh save`. Exits
+once no trainer writes any of the runs and every milestone reached has its row. Writes only
+the table, the index and --keep.
 """
 
 from __future__ import annotations
@@ -70,17 +70,29 @@ def watch_once(run: Path, ns: argparse.Namespace) -> bool:
     steps = checkpoint_steps(run)
     if steps is None or steps < ns.every:
         return False
-    milestone = steps // ns.every * ns.every
     rows = read_rows(ns.csv) if ns.csv.exists() else []
-    if has_row(rows, run_identity(run), milestone, milestone + ns.every):
+    identity = run_identity(run)
+    milestone = steps // ns.every * ns.every
+    if has_row(rows, identity, milestone, milestone + ns.every):
         return False
-    kept = keep_checkpoint(run, ns.keep / f"{run.name}-{milestone}")
-    if kept is None:
+    copying = keep_checkpoint(run, ns.keep / f"{run.name}-copying")
+    if copying is None:
         return False
+    steps = checkpoint_steps(copying)  # the copy: the trainer may have saved a newer one since
+    milestone = steps // ns.every * ns.every
+    kept = ns.keep / f"{run.name}-{milestone}"
+    if kept.exists():
+        shutil.rmtree(kept)
+    copying.rename(kept)
     row = measure_row(kept, ns.episodes, ns.seed)
-    with open(kept / "rings.jsonl", "w") as out:
-        probe = [sys.executable, str(Path(__file__).parent / "eval_distances.py"), str(kept)]
-        subprocess.run([*probe, "--rings"], stdout=out, check=True)
+    rings = kept / "rings.jsonl"
+    probe = [sys.executable, str(Path(__file__).parent / "eval_distances.py"), str(kept)]
+    done = subprocess.run([*probe, "--rings"], capture_output=True, text=True)
+    if done.returncode == 0:  # written whole or not at all: `campaign.sh save` copies it
+        rings.with_suffix(".tmp").write_text(done.stdout)
+        rings.with_suffix(".tmp").rename(rings)
+    else:
+        print(f"{kept}: the reach probe failed: {done.stderr.strip()[-500:]}", flush=True)
     append_row(ns.csv, row)
     write_index(ns.results, ns.readme)
     print(f"{run}: {row['env_steps']} env steps, success {row['success_mean']}", flush=True)

@@ -19,12 +19,13 @@ from preset_study_table import jsonl_lines, reach
 
 MARGIN = 0.05
 """'Clearly ahead' of random actions: at least this fraction of the maze's cells more (5 of the
-shipped maze's 100)."""
+shipped maze's 100; compared in whole cells of it, as coverage.json's fractions are)."""
+CELLS = 100
 
 
 def verdict(coverage: float, random: float, reach_then: int, reach_now: int) -> str:
     """The stop rule in words (coverage as fractions of the maze's cells)."""
-    ahead = coverage - random >= MARGIN
+    ahead = round((coverage - random) * CELLS) >= round(MARGIN * CELLS)
     grown = reach_now > reach_then
     if ahead or grown:
         why = " and ".join(
@@ -55,8 +56,12 @@ def main() -> None:
         rand = [chance.get(str(s)) for s in (first, second)]
         rings = [ns.dir / name / f"rings_{s}.jsonl" for s in (first, second)]
         reached = [reach(jsonl_lines(p)) if p.exists() else None for p in rings]
-        if None in (*cells, *rand, *reached):
+        if None in (*cells, *rand):
             rule = f"not at {second:,} env steps yet"
+        elif None in reached:
+            rule = "no reach measured at " + " and ".join(
+                f"{s:,}" for s, r in zip(ns.at, reached, strict=True) if r is None
+            )
         else:
             rule = verdict(cells[1], rand[1], reached[0], reached[1])
 

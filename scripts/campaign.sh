@@ -72,12 +72,20 @@ fi
 if [ "${1:-}" != "status" ]; then
   bash scripts/bootstrap.sh ""
   mkdir -p "$RUNS"
-  [ -d "$CODE" ] || git worktree add --detach "$CODE" "$CODE_COMMIT" >/dev/null
+  if [ ! -d "$CODE" ]; then
+    git worktree prune  # a worktree deleted by hand is still registered
+    git worktree add --detach "$CODE" "$CODE_COMMIT" >/dev/null
+  fi
   # CODE_COMMIT moves only by an edit of this file that keeps training and evaluation as they
-  # were (see above); the worktree follows it when it is clean.
+  # were (see above); the worktree follows it when it is clean and nothing runs from it (a
+  # running process would import the new code into the old).
   if [ "$(git -C "$CODE" rev-parse HEAD)" != "$(git rev-parse "$CODE_COMMIT^{commit}")" ]; then
-    if [ -n "$(git -C "$CODE" status --porcelain --untracked-files=no)" ]; then
-      echo "campaign.sh: $CODE has local changes; it must be a clean worktree of $CODE_COMMIT" >&2
+    busy=""
+    for entry in "${CAMPAIGN[@]}"; do [ -n "$(running "$RUNS/${entry%%|*}")" ] && busy=1; done
+    pgrep -f "benchmarks/reproduction_watch.py" >/dev/null && busy=1
+    if [ -n "$busy" ] || [ -n "$(git -C "$CODE" status --porcelain --untracked-files=no)" ]; then
+      echo "campaign.sh: $CODE must move to $CODE_COMMIT, but campaign processes run from it" \
+        "or it has local changes; stop them (kill -TERM) and rerun" >&2
       exit 1
     fi
     git -C "$CODE" checkout -q --detach "$CODE_COMMIT"
@@ -129,7 +137,7 @@ recent = [c for c in clock if clock and c[0] >= clock[-1][0] - 3600]  # the last
 if len(recent) > 1 and recent[-1][0] > recent[0][0]:
     rate = (recent[-1][1] - recent[0][1]) / (recent[-1][0] - recent[0][0])
     milestone = (steps // 50_000 + 1) * 50_000
-    if rate > 0:
+    if rate > 0 and steps < 400_000:
         pace = (
             f"; {rate:.1f} env steps/s over the last training hour: {milestone:,} in "
             f"{(milestone - steps) / rate / 3600:.1f} h, 400,000 in "

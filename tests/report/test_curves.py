@@ -125,7 +125,7 @@ def test_goal_maps_at_env_steps_show_the_hand_over_of_that_window(tmp_path):
     replay = Replay(10_000, tmp_path / "replay")
     for i in range(6):
         states = np.full((51, 2), 0.0, np.float32)
-        states[10:] = i  # the explorer starts at step 10, from x = y = i
+        states[9:] = i  # the explorer's first action (led to row 10) was taken at x = y = i
         achiever = np.arange(51) < 10
         replay.add(
             {

@@ -228,6 +228,7 @@ def test_a_measured_row_of_a_debug_run_lands_in_the_table_index_and_figure(tmp_p
         assert done.returncode == 0, done.stderr
     rows = list(csv.DictReader(watched.open()))
     assert len(rows) == len(before.splitlines()) and rows[-1]["env_steps"] == "300"
+    assert [p.name for p in (tmp_path / "kept").iterdir()] == ["run-200"]  # no copy left over
     kept = tmp_path / "kept" / "run-200"
     ckpt = sorted((run / "checkpoints").glob("ckpt-*.pt"))[-1]
     assert (kept / "checkpoints" / ckpt.name).read_bytes() == ckpt.read_bytes()
@@ -248,8 +249,9 @@ def test_a_measured_row_of_a_debug_run_lands_in_the_table_index_and_figure(tmp_p
 def test_stop_rule_from_coverage_and_reach_at_two_milestones(tmp_path):
     """benchmarks/stop_rule.py: stop only when coverage is not 5 cells ahead of random actions
     and the reach has not grown between the two steps."""
-    at = {"100000": 0.55, "200000": 0.60}
-    runs = {"peg-s0": (0.61, 3, 3), "novelty-s0": (0.70, 3, 3), "other-s0": (0.60, 2, 4)}
+    at = {"100000": 0.55, "200000": 0.65}
+    # novelty-s0: exactly 5 cells ahead (0.70 - 0.65 < 0.05 in floating point)
+    runs = {"peg-s0": (0.66, 3, 3), "novelty-s0": (0.70, 3, 3), "other-s0": (0.60, 2, 4)}
     coverage = [{"run": "random actions", "coverage_at": at}]
     for name, (cells, reach_then, reach_now) in runs.items():
         coverage.append({"run": name, "coverage_at": {"100000": 0.5, "200000": cells}})
@@ -271,6 +273,6 @@ def test_stop_rule_from_coverage_and_reach_at_two_milestones(tmp_path):
     )
     assert done.returncode == 0, done.stderr
     rows = {line.split(" | ")[0].strip("| "): line for line in done.stdout.splitlines()[2:]}
-    assert "| 50 / 61 | 55 / 60 | 3 / 3 | stop and diagnose" in rows["peg-s0"]
+    assert "| 50 / 66 | 55 / 65 | 3 / 3 | stop and diagnose" in rows["peg-s0"]
     assert "go on (coverage clearly ahead of random)" in rows["novelty-s0"]
     assert "go on (reach grown)" in rows["other-s0"]

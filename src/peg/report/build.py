@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from peg.errors import PegError, RunDirError
+from peg.errors import PegError
 from peg.report import html as h
 from peg.report.collect import Group, Run, find_runs, group_runs
 from peg.report.curves import plot_groups, plot_per_goal
@@ -193,7 +193,8 @@ def _run_section(run: Run, out: Path, draw_figures: bool) -> list[h.Html]:
         items.append(h.figure(dst.relative_to(out).as_posix(), f"evaluation episode, goal {goal}"))
     dst = None
     if _maybe_has_goal_map(run) and any((run.path / "replay").glob("ep-*.npz")):
-        with contextlib.suppress(RunDirError):  # a gym env with 1-d goals: no x-y map
+        # A gym env with 1-d goals has no x-y map; one whose package is missing here neither.
+        with contextlib.suppress(PegError):
             dst = plot_goal_maps(
                 {run.slug: run.path}, here / "goal_map.png", max_episodes=GOAL_MAP_EPISODES
             )

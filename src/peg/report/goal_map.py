@@ -42,13 +42,14 @@ def episode_ends(logdir: Path) -> list[tuple[int, Path, int]]:
 
 
 def hand_over_position(episode: dict[str, np.ndarray]) -> np.ndarray:
-    """The x-y position where the achiever gave way to the explorer: the state at the first
-    explorer step; the final state when the achiever acted throughout, did not start the
-    episode, or the episode has no `achiever` flags."""
+    """The x-y position where the achiever gave way to the explorer: the state the explorer's
+    first action was taken from (row t's `achiever` flag names who took the action that led to
+    row t); the final state when the achiever acted throughout, did not start the episode, or
+    the episode has no `achiever` flags."""
     states = episode["state"]
     achiever = episode.get("achiever")
     if achiever is not None and achiever[0] and not achiever.all():
-        return states[int(np.argmin(achiever)), :2]
+        return states[int(np.argmin(achiever)) - 1, :2]
     return states[-1, :2]
 
 

@@ -11,7 +11,7 @@ from rich.progress import Progress as RichProgress
 
 def rate_and_eta(steps: int, total: int, first: tuple[float, int], now: float) -> tuple[str, str]:
     """(env steps per second, time left as H:MM:SS) from the steps taken since `first`
-    (time, steps) when the process started; dashes until a step was taken."""
+    (time, steps); dashes until a step was taken."""
     seconds, taken = now - first[0], steps - first[1]
     if seconds <= 0 or taken <= 0:
         return "-", "-:--:--"

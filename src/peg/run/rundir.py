@@ -7,6 +7,7 @@ import fcntl
 import logging
 import os
 import struct
+import sys
 import tempfile
 from pathlib import Path
 from typing import Any
@@ -304,7 +305,10 @@ def lock_holder(logdir: Path) -> int | None:
     """The pid of the process holding `logdir`'s run lock (a live `peg train`), else None.
 
     Only asks the OS (F_GETLK), so it never takes the lock, not even for an instant, and never
-    writes; a pid left in the file by a trainer that has ended is not a holder."""
+    writes; a pid left in the file by a trainer that has ended is not a holder. Linux only (the
+    layout of struct flock differs elsewhere); a holder in another pid namespace shows as pid 0."""
+    if sys.platform != "linux":
+        raise PegError(f"lock_holder reads Linux's struct flock; this is {sys.platform}")
     try:
         fd = os.open(Path(logdir) / LOCK_NAME, os.O_RDONLY)
     except FileNotFoundError:
