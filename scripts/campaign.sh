@@ -16,9 +16,9 @@ RUNS="${PEG_CAMPAIGN_DIR:-runs/repro}"
 STEPS=400000
 # The code every campaign run trains and is evaluated with, a worktree of one commit, so that
 # later commits to main never enter a curve. The runs started on b2381fa; training and
-# evaluation are the same at this commit (`git diff b2381fa eefb091 -- src/peg` changes reports,
+# evaluation are the same at this commit (`git diff b2381fa c345a10 -- src/peg` changes reports,
 # the run lock, the progress line, config writes and a --compile setting only).
-CODE_COMMIT=eefb091
+CODE_COMMIT=c345a10
 CODE="$(realpath -m "${RUNS}-code")"
 # name | peg train arguments (besides --logdir and --steps)
 CAMPAIGN=(
