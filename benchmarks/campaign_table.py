@@ -16,7 +16,7 @@ import argparse
 import json
 from pathlib import Path
 
-from preset_study_table import jsonl_lines, reach
+from preset_study_table import cells_success, jsonl_lines, reach
 
 from peg.report.index import replace_block
 from peg.report.reproduction import paper_at, read_rows, run_identity
@@ -36,7 +36,10 @@ def table(folder: Path, csv_rows: list[dict[str, str]]) -> str:
     }
     names = [run.name.removeprefix("pointmaze-") for run in runs]
     head = ["env steps", *(f"{n}: success" for n in names), "paper's PEG"]
-    head += [f"cells visited: {' / '.join([*names, 'random'])}", f"reach: {' / '.join(names)}"]
+    head += [
+        f"cells visited: {' / '.join([*names, 'random'])}",
+        f"reach (success over every cell): {' / '.join(names)}",
+    ]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     ours = {}
     for run in runs:
@@ -61,7 +64,11 @@ def table(folder: Path, csv_rows: list[dict[str, str]]) -> str:
         reached = []
         for run in runs:
             rings = run / f"rings_{m}.jsonl"
-            reached.append(str(reach(jsonl_lines(rings))) if rings.exists() else "-")
+            if rings.exists():
+                found = jsonl_lines(rings)
+                reached.append(f"{reach(found)} ({cells_success(found):.2f})")
+            else:
+                reached.append("-")
         cells.append(" / ".join(reached))
         lines.append(f"| {m:,} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"

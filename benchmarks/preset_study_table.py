@@ -33,6 +33,12 @@ def reach(rings: list[dict], level: float = 0.5) -> int:
     return reached
 
 
+def cells_success(rings: list[dict]) -> float:
+    """The achiever's strict success over every cell of the maze (the rings' goals pooled)."""
+    goals = sum(r["goals"] for r in rings)
+    return sum(r["success_strict_mean"] * r["goals"] for r in rings) / goals
+
+
 def column(run_dir: Path, coverage: dict, cpu: float | None) -> dict[str, str]:
     """One run's cells of the table."""
     explorer = {r["actions"]: r for r in jsonl_lines(run_dir / "explorer.jsonl") if "actions" in r}

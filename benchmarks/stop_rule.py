@@ -4,9 +4,11 @@
 
 DIR is what `scripts/campaign.sh save` keeps: coverage.json (cells visited by each run and by
 random actions at the --at steps) and per run NAME/rings_STEPS.jsonl (the achiever's reach, by
-`eval_distances.py --rings` on the milestone checkpoint). The rule, at the second step: stop
-when the run's coverage is not clearly ahead of random actions (fewer than MARGIN more cells)
-and its reach has not grown since the first step. Prints a Markdown table, one row per run.
+`eval_distances.py --rings` on the milestone checkpoint: the farthest ring of which every
+distance is reached in half the episodes, and the success over every cell). The rule, at the
+second step: stop when the run's coverage is not clearly ahead of random actions (fewer than
+MARGIN more cells) and neither reach measure has grown since the first step. Prints a
+Markdown table, one row per run.
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ import argparse
 import json
 from pathlib import Path
 
-from preset_study_table import jsonl_lines, reach
+from preset_study_table import cells_success, jsonl_lines, reach
 
 MARGIN = 0.05
 """'Clearly ahead' of random actions: at least this fraction of the maze's cells more (5 of the
@@ -23,10 +25,14 @@ shipped maze's 100; compared in whole cells of it, as coverage.json's fractions 
 CELLS = 100
 
 
-def verdict(coverage: float, random: float, reach_then: int, reach_now: int) -> str:
-    """The stop rule in words (coverage as fractions of the maze's cells)."""
+def verdict(
+    coverage: float, random: float, reach_then: tuple[int, float], reach_now: tuple[int, float]
+) -> str:
+    """The stop rule in words (coverage as fractions of the maze's cells; reach as (farthest
+    ring reached, success over every cell)). Both reach measures take 1 episode per cell and
+    are noisy, so the reach counts as grown when either grew."""
     ahead = round((coverage - random) * CELLS) >= round(MARGIN * CELLS)
-    grown = reach_now > reach_then
+    grown = reach_now[0] > reach_then[0] or reach_now[1] > reach_then[1]
     if ahead or grown:
         why = " and ".join(
             [*(["coverage clearly ahead of random"] * ahead), *(["reach grown"] * grown)]
@@ -45,7 +51,7 @@ def main() -> None:
     chance = next(r for r in rows if r["run"] == "random actions")["coverage_at"]
     print(
         f"| run | % of maze cells visited at {first:,} / {second:,} | random actions | "
-        f"reach at {first:,} / {second:,} | stop rule at {second:,} |"
+        f"reach (success over every cell) at {first:,} / {second:,} | stop rule at {second:,} |"
     )
     print("|---|---|---|---|---|")
     for row in rows:
@@ -55,7 +61,10 @@ def main() -> None:
         cells = [row["coverage_at"].get(str(s)) for s in (first, second)]
         rand = [chance.get(str(s)) for s in (first, second)]
         rings = [ns.dir / name / f"rings_{s}.jsonl" for s in (first, second)]
-        reached = [reach(jsonl_lines(p)) if p.exists() else None for p in rings]
+        reached = [
+            (reach(jsonl_lines(p)), cells_success(jsonl_lines(p))) if p.exists() else None
+            for p in rings
+        ]
         if None in (*cells, *rand):
             rule = f"not at {second:,} env steps yet"
         elif None in reached:
@@ -65,12 +74,11 @@ def main() -> None:
         else:
             rule = verdict(cells[1], rand[1], reached[0], reached[1])
 
-        def pair(values: list, scale: int = 1) -> str:
-            return " / ".join("-" if v is None else f"{round(v * scale)}" for v in values)
+        def pair(values: list) -> str:
+            return " / ".join("-" if v is None else f"{round(v * 100)}" for v in values)
 
-        print(
-            f"| {row['run']} | {pair(cells, 100)} | {pair(rand, 100)} | {pair(reached)} | {rule} |"
-        )
+        reaches = " / ".join("-" if r is None else f"{r[0]} ({r[1]:.2f})" for r in reached)
+        print(f"| {row['run']} | {pair(cells)} | {pair(rand)} | {reaches} | {rule} |")
 
 
 if __name__ == "__main__":

@@ -251,13 +251,20 @@ def test_stop_rule_from_coverage_and_reach_at_two_milestones(tmp_path):
     and the reach has not grown between the two steps."""
     at = {"100000": 0.55, "200000": 0.65}
     # novelty-s0: exactly 5 cells ahead (0.70 - 0.65 < 0.05 in floating point)
-    runs = {"peg-s0": (0.66, 3, 3), "novelty-s0": (0.70, 3, 3), "other-s0": (0.60, 2, 4)}
+    # coverage at 2e5; (farthest ring reached, success over every cell) at 1e5 and at 2e5
+    runs = {
+        "peg-s0": (0.66, (3, 0.5), (3, 0.5)),
+        "novelty-s0": (0.70, (3, 0.5), (3, 0.5)),
+        "other-s0": (0.60, (2, 0.5), (4, 0.5)),
+        "cells-s0": (0.60, (3, 0.3), (3, 0.5)),
+    }
     coverage = [{"run": "random actions", "coverage_at": at}]
-    for name, (cells, reach_then, reach_now) in runs.items():
+    for name, (cells, then, now) in runs.items():
         coverage.append({"run": name, "coverage_at": {"100000": 0.5, "200000": cells}})
-        for step, reached in (("100000", reach_then), ("200000", reach_now)):
+        for step, (reached, success) in (("100000", then), ("200000", now)):
             rings = [
-                {"cells_from_start": d, "success_same_cell_mean": 1.0 if d <= reached else 0.0}
+                {"cells_from_start": d, "goals": 2, "success_strict_mean": success}
+                | {"success_same_cell_mean": 1.0 if d <= reached else 0.0}
                 for d in range(8)
             ]
             folder = tmp_path / f"pointmaze-{name}"
@@ -273,6 +280,7 @@ def test_stop_rule_from_coverage_and_reach_at_two_milestones(tmp_path):
     )
     assert done.returncode == 0, done.stderr
     rows = {line.split(" | ")[0].strip("| "): line for line in done.stdout.splitlines()[2:]}
-    assert "| 50 / 66 | 55 / 65 | 3 / 3 | stop and diagnose" in rows["peg-s0"]
+    assert "| 50 / 66 | 55 / 65 | 3 (0.50) / 3 (0.50) | stop and diagnose" in rows["peg-s0"]
     assert "go on (coverage clearly ahead of random)" in rows["novelty-s0"]
     assert "go on (reach grown)" in rows["other-s0"]
+    assert "| 3 (0.30) / 3 (0.50) | go on (reach grown)" in rows["cells-s0"]
