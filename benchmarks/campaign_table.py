@@ -16,7 +16,7 @@ import argparse
 import json
 from pathlib import Path
 
-from preset_study_table import cells_success, jsonl_lines, reach
+from preset_study_table import reach_measures
 
 from peg.report.index import replace_block
 from peg.report.reproduction import paper_at, read_rows, run_identity
@@ -65,8 +65,8 @@ def table(folder: Path, csv_rows: list[dict[str, str]]) -> str:
         for run in runs:
             rings = run / f"rings_{m}.jsonl"
             if rings.exists():
-                found = jsonl_lines(rings)
-                reached.append(f"{reach(found)} ({cells_success(found):.2f})")
+                farthest, every_cell = reach_measures(rings)
+                reached.append(f"{farthest} ({every_cell:.2f})")
             else:
                 reached.append("-")
         cells.append(" / ".join(reached))

@@ -39,6 +39,13 @@ def cells_success(rings: list[dict]) -> float:
     return sum(r["success_strict_mean"] * r["goals"] for r in rings) / goals
 
 
+def reach_measures(path: Path) -> tuple[int, float]:
+    """(farthest ring reached, success over every cell) of an `eval_distances.py --rings`
+    file."""
+    rings = jsonl_lines(path)
+    return reach(rings), cells_success(rings)
+
+
 def column(run_dir: Path, coverage: dict, cpu: float | None) -> dict[str, str]:
     """One run's cells of the table."""
     explorer = {r["actions"]: r for r in jsonl_lines(run_dir / "explorer.jsonl") if "actions" in r}

@@ -28,7 +28,7 @@ from pathlib import Path
 from peg.report.index import write_index
 from peg.report.reproduction import append_row, measure_row, read_rows, run_identity
 from peg.run.checkpoint import Checkpointer
-from peg.run.rundir import lock_holder
+from peg.run.rundir import lock_holder, write_text_atomic
 
 
 def checkpoint_steps(run: Path) -> int | None:
@@ -89,8 +89,7 @@ def watch_once(run: Path, ns: argparse.Namespace) -> bool:
     probe = [sys.executable, str(Path(__file__).parent / "eval_distances.py"), str(kept)]
     done = subprocess.run([*probe, "--rings"], capture_output=True, text=True)
     if done.returncode == 0:  # written whole or not at all: `campaign.sh save` copies it
-        rings.with_suffix(".tmp").write_text(done.stdout)
-        rings.with_suffix(".tmp").rename(rings)
+        write_text_atomic(rings, done.stdout, "the milestone's row is appended all the same")
     else:
         print(f"{kept}: the reach probe failed: {done.stderr.strip()[-500:]}", flush=True)
     append_row(ns.csv, row)

@@ -17,7 +17,7 @@ import argparse
 import json
 from pathlib import Path
 
-from preset_study_table import cells_success, jsonl_lines, reach
+from preset_study_table import reach_measures
 
 MARGIN = 0.05
 """'Clearly ahead' of random actions: at least this fraction of the maze's cells more (5 of the
@@ -61,10 +61,7 @@ def main() -> None:
         cells = [row["coverage_at"].get(str(s)) for s in (first, second)]
         rand = [chance.get(str(s)) for s in (first, second)]
         rings = [ns.dir / name / f"rings_{s}.jsonl" for s in (first, second)]
-        reached = [
-            (reach(jsonl_lines(p)), cells_success(jsonl_lines(p))) if p.exists() else None
-            for p in rings
-        ]
+        reached = [reach_measures(p) if p.exists() else None for p in rings]
         if None in (*cells, *rand):
             rule = f"not at {second:,} env steps yet"
         elif None in reached:

@@ -103,6 +103,11 @@ def episode_files(replay_dir: Path) -> list[tuple[int, Path]]:
     return sorted((int(m[1]), p) for m, p in found if m)
 
 
+def episode_length(path: Path) -> int:
+    """The env steps of an episode file, from its name (ep-INDEX-LENGTH.npz)."""
+    return int(_EPISODE_FILE.match(Path(path).name)[2])
+
+
 def read_episode_file(path: Path) -> dict[str, np.ndarray] | None:
     """One episode file's arrays, None if it cannot be read (half-written, damaged)."""
     try:

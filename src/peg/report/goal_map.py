@@ -12,7 +12,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from peg.report.figures import episode_files, read_episode_file
+from peg.report.figures import episode_files, episode_length, read_episode_file
 
 MAP_SIZE = 256
 GOAL_MAP_WINDOW = 5_000
@@ -36,7 +36,7 @@ def episode_ends(logdir: Path) -> list[tuple[int, Path, int]]:
     the steps add up the lengths in the file names (ep-INDEX-LENGTH.npz), so no file is read."""
     ends, steps = [], 0
     for index, path in episode_files(Path(logdir) / "replay"):
-        steps += int(path.stem.rsplit("-", 1)[1])
+        steps += episode_length(path)
         ends.append((index, path, steps))
     return ends
 
