@@ -6,8 +6,9 @@
 #                                 the status
 #   scripts/campaign.sh status    only print the status
 #   scripts/campaign.sh save      copy what the results need (config.yaml, metrics.jsonl, logs,
-#                                 the reach at each milestone) to docs/results/raw/issue24-campaign/
-#                                 with coverage, goal maps and the stop rule's table, and redraw
+#                                 the reach and the PEG fitness map at each milestone) to
+#                                 docs/results/raw/issue24-campaign/ with coverage, goal maps and
+#                                 the stop rule's table, and redraw
 #                                 the results index and the reproduction figure, for committing
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -42,6 +43,13 @@ if [ "${1:-}" = "save" ]; then
     for rings in "${RUNS}-milestones/$name"-*/rings.jsonl; do  # the reach at each milestone
       [ -f "$rings" ] || continue
       step="${rings%/rings.jsonl}"; cp "$rings" "$SAVE/$name/rings_${step##*-}.jsonl"
+    done
+    for kept in "${RUNS}-milestones/$name"-*/checkpoints; do  # what PEG's fitness rewards there
+      [ -d "$kept" ] || continue
+      kept="${kept%/checkpoints}"; out="$SAVE/$name/fitness_${kept##*-}"
+      [ -f "$out.json" ] && continue  # probed once; the checkpoint does not change
+      OMP_NUM_THREADS=1 nice -n 19 .venv/bin/python benchmarks/fitness_map.py "$kept" \
+        --replay "$dir" --out "$out.png" >"$out.json.part" && mv "$out.json.part" "$out.json"
     done
   done
   [ -f "$RUNS/reproduction_watch.log" ] && cp "$RUNS/reproduction_watch.log" "$SAVE/"

@@ -136,6 +136,30 @@ def test_eval_is_reproducible_whatever_the_global_rng(trained_run, monkeypatch):
     np.testing.assert_array_equal(recorded[0], recorded[1])
 
 
+@pytest.mark.slow
+def test_fitness_map_scores_every_cell_and_counts_the_replay(trained_run, tmp_path):
+    """benchmarks/fitness_map.py on a real run: one fitness per reachable cell, visits that add
+    up to the replay's states, the best cells in fitness order, searches inside the box."""
+    from peg.report.figures import iter_episodes
+
+    logdir, *_ = trained_run
+    script = Path(__file__).parents[1] / "benchmarks" / "fitness_map.py"
+    args = [str(logdir), "--out", str(tmp_path / "map.png"), "--samples", "2", "--searches", "2"]
+    out = subprocess.run(
+        [sys.executable, str(script), *args], capture_output=True, text=True, timeout=600
+    )
+    assert out.returncode == 0, out.stderr
+    report = json.loads(out.stdout)
+    rows = report["per_cell"]["rows"]
+    assert len(rows) == 100 and len({(r[0], r[1]) for r in rows}) == 100
+    states = sum(len(ep["state"]) for ep in iter_episodes(logdir / "replay"))
+    assert sum(r[4] for r in rows) == states  # the debug run's every episode ends by 500 steps
+    best = [b["fitness"] for b in report["best_cells"]]
+    assert best == sorted(best, reverse=True) and best[0] == max(r[2] for r in rows)
+    assert all(0 <= v <= 10 for mean in report["search_means"] for v in mean)
+    assert (tmp_path / "map.png").stat().st_size > 0
+
+
 def test_envs_lists_every_environment():
     from peg.envs.registry import describe_envs
 

@@ -1,0 +1,184 @@
+"""Where PEG's goal fitness peaks on the Point Maze, against where the run has been.
+
+    python benchmarks/fitness_map.py CKPT_DIR --out OUT.png [--replay RUN_DIR] [--samples 16]
+        [--searches 8] [--seed 0]
+
+CKPT_DIR is a run directory, or a kept milestone (config.yaml and checkpoints, as the
+reproduction watcher keeps in runs/repro-milestones/RUN-M); its latest checkpoint is probed.
+Every cell centre of the maze is scored with the PEG fitness the picker maximises
+(`goals.fitness.peg_fitness`: the explorer's lambda-returns along the achiever's imagined
+rollout, from the posterior of the episode's first observation), averaged over `--samples`
+rollouts per goal (the achiever samples its actions). Beside it, how often the training
+episodes of RUN_DIR's replay (default CKPT_DIR; only those up to the checkpoint's env steps)
+visited each cell, and the means of `--searches` fresh CEM searches of the run's own PEG
+picker (`PEGPicker.search`, the search a training episode runs). A picker that chases the
+frontier scores rarely visited cells highest: the printed JSON gives the rank correlation
+of fitness with visits over the reachable cells, the best cells with their visits and maze
+distance from the start, and the cells the searches ended in. Reads the directories only.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+import torch
+
+from peg.envs.pointmaze import MazeLayout, bfs_distances, load_layout
+from peg.goals.base import PickContext
+from peg.goals.fitness import peg_fitness
+from peg.goals.registry import make_picker
+from peg.report.figures import read_episode_file
+from peg.report.goal_map import episode_ends, run_map
+from peg.run.env_config import make_run_env
+from peg.run.evaluate import load_run
+
+
+def visits_per_cell(replay_run: Path, maze: MazeLayout, up_to_steps: int) -> np.ndarray:
+    """(width, height) count of training-episode states in each cell, episodes ending at or
+    before `up_to_steps` env steps (prefill included)."""
+    counts = np.zeros((maze.width, maze.height), np.int64)
+    for _, path, end in episode_ends(replay_run):
+        if end > up_to_steps:
+            break
+        if (ep := read_episode_file(path)) is not None:
+            cells = maze.cell_of(ep["state"][:, :2])
+            np.add.at(counts, (cells[:, 0], cells[:, 1]), 1)
+    return counts
+
+
+def rank(values: np.ndarray) -> np.ndarray:
+    """Average ranks (ties share their mean rank), for Spearman's correlation."""
+    order = np.argsort(values, kind="stable")
+    ranks = np.empty(len(values))
+    ranks[order] = np.arange(len(values))
+    for v in np.unique(values):
+        tied = values == v
+        ranks[tied] = ranks[tied].mean()
+    return ranks
+
+
+def spearman(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.corrcoef(rank(a), rank(b))[0, 1])
+
+
+def commit() -> str:
+    """The short commit of the code this probe ran on (`+` when the tree has local changes)."""
+    here = Path(__file__).parent
+    git = ["git", "-C", str(here)]
+    head = subprocess.run([*git, "rev-parse", "--short", "HEAD"], capture_output=True, text=True)
+    dirty = subprocess.run([*git, "status", "--porcelain", "-uno"], capture_output=True, text=True)
+    return head.stdout.strip() + ("+" if dirty.stdout.strip() else "")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("ckpt_dir", type=Path)
+    parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("--replay", type=Path, default=None, help="run whose replay to count")
+    parser.add_argument("--samples", type=int, default=16, help="rollouts per cell")
+    parser.add_argument("--searches", type=int, default=8, help="fresh CEM searches")
+    parser.add_argument("--seed", type=int, default=0)
+    ns = parser.parse_args()
+    cfg, agent, state = load_run(ns.ckpt_dir)
+    torch.manual_seed(ns.seed)
+    steps = int(state["counters"]["env_steps"])
+    maze = load_layout(cfg.pointmaze.layout)
+    env = make_run_env(cfg)
+    obs, info = env.reset(seed=ns.seed)
+    latent = agent.observe(agent.initial(1), obs[env.obs_key][None], np.ones(1, bool))
+
+    cells = np.argwhere(maze.reachable).astype(np.float32)  # cell (i, j) is centred at (i, j)
+    embed = agent.encode_goal(np.stack([env.goal_observation(c) for c in cells]))
+    scores = torch.stack(
+        [
+            peg_fitness(agent, latent, embed, cfg.planner.horizon, cfg.planner.last_returns)
+            for _ in range(ns.samples)
+        ]
+    )
+    fitness, spread = scores.mean(0).cpu().numpy(), scores.std(0).cpu().numpy()
+
+    picker = make_picker("peg", cfg, env)
+    rng = np.random.default_rng(ns.seed)
+    ctx = PickContext(agent, env, None, latent, info["state"], rng)  # type: ignore[arg-type]
+    means = []
+    for _ in range(ns.searches):
+        picker.search(ctx)
+        means.append(picker.mean.copy())
+    means = np.asarray(means)
+
+    replay_run = ns.replay or ns.ckpt_dir
+    visits = visits_per_cell(replay_run, maze, steps)
+    ij = cells.astype(int)
+    cell_visits = visits[ij[:, 0], ij[:, 1]]
+    dist = bfs_distances(maze, maze.start_cell)[ij[:, 0], ij[:, 1]]
+    best = np.argsort(fitness)[::-1][:5]
+    searched = maze.cell_of(means)
+    report = {
+        "ckpt_dir": str(ns.ckpt_dir),
+        "env_steps": steps,
+        "samples_per_cell": ns.samples,
+        "spearman_fitness_visits": round(spearman(fitness, cell_visits.astype(float)), 3),
+        "spearman_fitness_distance": round(spearman(fitness, dist.astype(float)), 3),
+        "fitness_range": [round(float(fitness.min()), 3), round(float(fitness.max()), 3)],
+        "rollout_std_mean": round(float(spread.mean()), 3),
+        "best_cells": [
+            {
+                "cell": ij[i].tolist(),
+                "fitness": round(float(fitness[i]), 4),
+                "visits": int(cell_visits[i]),
+                "cells_from_start": int(dist[i]),
+            }
+            for i in best
+        ],
+        "search_means": np.round(means, 2).tolist(),
+        "search_cells_visits": [int(visits[c[0], c[1]]) for c in searched],
+        "median_visits": float(np.median(cell_visits)),
+        "per_cell": {
+            "columns": ["x", "y", "fitness", "rollout_std", "visits", "cells_from_start"],
+            "rows": [
+                [int(x), int(y), round(float(f), 4), round(float(s), 4), int(v), int(d)]
+                for (x, y), f, s, v, d in zip(ij, fitness, spread, cell_visits, dist, strict=True)
+            ],
+        },
+        "commit": commit(),
+    }
+    print(json.dumps(report))
+
+    background, extent = run_map(ns.ckpt_dir)
+    fig, axes = plt.subplots(1, 2, figsize=(8, 4))
+    grid = np.full((maze.width, maze.height), np.nan)
+    grid[ij[:, 0], ij[:, 1]] = fitness
+    layers = (
+        (grid, f"PEG fitness per cell ({ns.samples} rollouts)", "viridis"),
+        (np.log10(1 + visits.astype(float)), "log10(1 + visits) up to the checkpoint", "magma"),
+    )
+    domain = (maze.low[0], maze.high[0], maze.low[1], maze.high[1])
+    for ax, (values, title, cmap) in zip(axes, layers, strict=True):
+        ax.imshow(background, extent=extent)
+        image = ax.imshow(
+            values.T, origin="lower", extent=domain, cmap=cmap, alpha=0.75, interpolation="none"
+        )
+        ax.set_xlim(extent[:2])
+        ax.set_ylim(extent[2:])
+        fig.colorbar(image, ax=ax, fraction=0.046, pad=0.02)
+        ax.scatter(*means.T, c="white", edgecolors="black", marker="X", s=60, label="CEM means")
+        ax.set_title(f"{title}\n{ns.ckpt_dir.name}, {steps:,} env steps", fontsize=8)
+        ax.set_xticks([])
+        ax.set_yticks([])
+    axes[0].legend(fontsize=6, loc="upper right", framealpha=0.6)
+    fig.tight_layout()
+    ns.out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(ns.out, dpi=100)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    main()
