@@ -70,11 +70,16 @@ def spearman(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def commit() -> str:
-    """The short commit of the code this probe ran on (`+` when the tree has local changes)."""
+    """The short commit of the code this probe ran on (`+` when src/ or benchmarks/ has local
+    changes)."""
     here = Path(__file__).parent
     git = ["git", "-C", str(here)]
     head = subprocess.run([*git, "rev-parse", "--short", "HEAD"], capture_output=True, text=True)
-    dirty = subprocess.run([*git, "status", "--porcelain", "-uno"], capture_output=True, text=True)
+    dirty = subprocess.run(
+        [*git, "status", "--porcelain", "-uno", ":/src", ":/benchmarks"],
+        capture_output=True,
+        text=True,
+    )
     return head.stdout.strip() + ("+" if dirty.stdout.strip() else "")
 
 
