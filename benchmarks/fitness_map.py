@@ -13,8 +13,11 @@ episodes of RUN_DIR's replay (default CKPT_DIR; only those up to the checkpoint'
 visited each cell, and the means of `--searches` fresh CEM searches of the run's own PEG
 picker (`PEGPicker.search`, the search a training episode runs). A picker that chases the
 frontier scores rarely visited cells highest: the printed JSON gives the rank correlation
-of fitness with visits over the reachable cells, the best cells with their visits and maze
-distance from the start, and the cells the searches ended in. Reads the directories only.
+of fitness with visits over the reachable cells, the mean percentile of the never-visited
+cells' fitness, the share of the fitness a smooth quadratic in the goal's (x, y) explains
+(high: the fitness follows coordinates, not the maze), the best cells with their visits and
+maze distance from the start, the cells the searches ended in, and every cell's values.
+Reads the directories only.
 """
 
 from __future__ import annotations
@@ -67,6 +70,15 @@ def rank(values: np.ndarray) -> np.ndarray:
 
 def spearman(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.corrcoef(rank(a), rank(b))[0, 1])
+
+
+def smooth_share(cells: np.ndarray, values: np.ndarray) -> float:
+    """R^2 of a least-squares quadratic in the cells' (x, y): how much of `values` is a smooth
+    function of the goal's coordinates, blind to the walls between cells."""
+    x, y = cells[:, 0], cells[:, 1]
+    basis = np.stack([np.ones_like(x), x, y, x * x, y * y, x * y], 1)
+    coef, *_ = np.linalg.lstsq(basis, values, rcond=None)
+    return float(1 - (values - basis @ coef).var() / values.var())
 
 
 def commit() -> str:
@@ -132,6 +144,13 @@ def main() -> None:
         "samples_per_cell": ns.samples,
         "spearman_fitness_visits": round(spearman(fitness, cell_visits.astype(float)), 3),
         "spearman_fitness_distance": round(spearman(fitness, dist.astype(float)), 3),
+        "fitness_r2_quadratic_xy": round(smooth_share(cells.astype(float), fitness), 3),
+        "unvisited_cells": int((cell_visits == 0).sum()),
+        "unvisited_fitness_percentile": (
+            round(float(np.mean([(fitness < f).mean() for f in fitness[cell_visits == 0]])), 3)
+            if (cell_visits == 0).any()
+            else None
+        ),
         "fitness_range": [round(float(fitness.min()), 3), round(float(fitness.max()), 3)],
         "rollout_std_mean": round(float(spread.mean()), 3),
         "best_cells": [

@@ -160,6 +160,23 @@ def test_fitness_map_scores_every_cell_and_counts_the_replay(trained_run, tmp_pa
     assert (tmp_path / "map.png").stat().st_size > 0
 
 
+def test_fitness_map_measures_have_known_answers():
+    """A quadratic in (x, y) is all smooth, a checkerboard (cells split by walls) almost not;
+    Spearman's rank correlation is 1 for any increasing map and ties share their rank."""
+    import importlib.util
+
+    path = Path(__file__).parents[1] / "benchmarks" / "fitness_map.py"
+    spec = importlib.util.spec_from_file_location("fitness_map", path)
+    probe = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(probe)
+    cells = np.argwhere(np.ones((10, 10), bool)).astype(float)
+    x, y = cells.T
+    assert probe.smooth_share(cells, 3 + x - 0.5 * y * y + 0.1 * x * y) == pytest.approx(1.0)
+    assert probe.smooth_share(cells, (x + y) % 2) < 0.05
+    assert probe.spearman(x, np.exp(x)) == pytest.approx(1.0)
+    assert probe.rank(np.array([5.0, 1.0, 5.0, 2.0])).tolist() == [2.5, 0.0, 2.5, 1.0]
+
+
 def test_envs_lists_every_environment():
     from peg.envs.registry import describe_envs
 
