@@ -6,8 +6,9 @@
 One row per 5e4 env steps that a campaign run has reached: each run's success (its
 reproduction.csv row, 5 episodes per goal, at the checkpoint's env steps), the paper's PEG at
 those steps, the maze cells visited by each run and by random actions (DIR/coverage.json) and
-each run's reach (DIR/NAME/rings_STEPS.jsonl). The table replaces the page's generated block;
-`scripts/campaign.sh save` runs it.
+each run's reach (DIR/NAME/rings_STEPS.jsonl). A second table: what PEG's goal fitness rewards
+at each kept milestone of each run (DIR/NAME/fitness_STEPS.json, `benchmarks/fitness_map.py`).
+The tables replace the page's two generated blocks; `scripts/campaign.sh save` runs it.
 """
 
 from __future__ import annotations
@@ -22,15 +23,21 @@ from peg.report.index import replace_block
 from peg.report.reproduction import paper_at, read_rows, run_identity
 
 COMMAND = "benchmarks/campaign_table.py"
+FITNESS_BLOCK = f"{COMMAND}, PEG fitness"
 EVERY = 50_000
+
+
+def campaign_runs(folder: Path) -> list[Path]:
+    """The campaign runs kept in `folder`, PEG first."""
+    return sorted(
+        (p for p in folder.iterdir() if (p / "config.yaml").is_file()),
+        key=lambda p: ("-peg-" not in p.name, p.name),
+    )
 
 
 def table(folder: Path, csv_rows: list[dict[str, str]]) -> str:
     """The Markdown table of the campaign runs kept in `folder`."""
-    runs = sorted(  # PEG first
-        (p for p in folder.iterdir() if (p / "config.yaml").is_file()),
-        key=lambda p: ("-peg-" not in p.name, p.name),
-    )
+    runs = campaign_runs(folder)
     coverage = {
         r["run"]: r["coverage_at"] for r in json.loads((folder / "coverage.json").read_text())
     }
@@ -74,14 +81,46 @@ def table(folder: Path, csv_rows: list[dict[str, str]]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def fitness_table(folder: Path) -> str:
+    """The Markdown table of the fitness probes kept in `folder`: one row per milestone and run."""
+    head = [
+        "run, milestone (checkpoint)",
+        "rank correlation of fitness with visits",
+        "never-visited cells (their mean fitness percentile)",
+        "fitness variance a quadratic in (x, y) explains",
+        "fitness range (rollout sd)",
+        "visits of the cells 8 searches end in (the median cell's)",
+    ]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    probes = [
+        (int(path.stem.removeprefix("fitness_")), run, json.loads(path.read_text()))
+        for run in campaign_runs(folder)
+        for path in run.glob("fitness_*.json")
+    ]
+    for m, run, p in sorted(probes, key=lambda x: (x[0], "-peg-" not in x[1].name)):
+        never = p["unvisited_fitness_percentile"]
+        low, high = p["fitness_range"]
+        ends = sorted(p["search_cells_visits"])
+        cells = [
+            f"{run.name.removeprefix('pointmaze-')}, {m:,} ({p['env_steps']:,})",
+            f"{p['spearman_fitness_visits']:.2f}",
+            f"{p['unvisited_cells']}" + ("" if never is None else f" ({never:.2f})"),
+            f"{p['fitness_r2_quadratic_xy']:.2f}",
+            f"{low:.1f}-{high:.1f} ({p['rollout_std_mean']:.2f})",
+            f"{ends[0]:,}-{ends[-1]:,} ({p['median_visits']:,.0f})",
+        ]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("dir", type=Path)
     parser.add_argument("--page", type=Path, required=True)
     parser.add_argument("--csv", type=Path, default=Path("docs/results/reproduction.csv"))
     ns = parser.parse_args()
-    text = replace_block(ns.page, table(ns.dir, read_rows(ns.csv)), COMMAND)
-    ns.page.write_text(text)
+    ns.page.write_text(replace_block(ns.page, table(ns.dir, read_rows(ns.csv)), COMMAND))
+    ns.page.write_text(replace_block(ns.page, fitness_table(ns.dir), FITNESS_BLOCK))
 
 
 if __name__ == "__main__":
