@@ -104,6 +104,10 @@ def main() -> None:
     parser.add_argument("--searches", type=int, default=8, help="fresh CEM searches")
     parser.add_argument("--seed", type=int, default=0)
     ns = parser.parse_args()
+    if ns.samples < 2 or ns.searches < 1:
+        parser.error(
+            f"--samples {ns.samples} --searches {ns.searches}: need samples >= 2, searches >= 1"
+        )
     cfg, agent, state = load_run(ns.ckpt_dir)
     torch.manual_seed(ns.seed)
     steps = int(state["counters"]["env_steps"])
