@@ -12,7 +12,11 @@ rollouts per goal (the achiever samples its actions). Beside it, how often the t
 episodes of RUN_DIR's replay (default CKPT_DIR; only those up to the checkpoint's env steps)
 visited each cell, and the means of `--searches` fresh CEM searches of the run's own PEG
 picker (`PEGPicker.search`, the search a training episode runs). A picker that chases the
-frontier scores rarely visited cells highest: the printed JSON gives the rank correlation
+frontier scores rarely visited cells highest. Whether the imagination respects the walls: the
+share of the achiever's imagined moves (decoded to (x, y)) that pass through a wall (both
+ends a quarter cell from it), against
+the same share of decoded posterior paths of real episodes (the decoder's own noise; real moves
+never pass). The printed JSON gives the rank correlation
 of fitness with visits over the reachable cells, the mean percentile of the never-visited
 cells' fitness, the share of the fitness a smooth quadratic in the goal's (x, y) explains
 (high: the fitness follows coordinates, not the maze), the best cells with their visits and
@@ -25,6 +29,7 @@ from __future__ import annotations
 import argparse
 import json
 import subprocess
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 
 import matplotlib
@@ -34,26 +39,37 @@ import matplotlib.pyplot as plt
 import numpy as np
 import torch
 
-from peg.envs.pointmaze import MazeLayout, bfs_distances, load_layout
+from peg.agent import Agent
+from peg.config import Config
+from peg.envs.pointmaze import MazeLayout, PointMazeCore, bfs_distances, load_layout
 from peg.goals.base import PickContext
-from peg.goals.fitness import peg_fitness
+from peg.goals.fitness import achiever_rollout, rollout_fitness
 from peg.goals.registry import make_picker
+from peg.models.rssm import State
+from peg.replay import Replay
 from peg.report.figures import read_episode_file
 from peg.report.goal_map import episode_ends, run_map
 from peg.run.env_config import make_run_env
 from peg.run.evaluate import load_run
+from peg.run.trainer import to_batch
 
 
-def visits_per_cell(replay_run: Path, maze: MazeLayout, up_to_steps: int) -> np.ndarray:
-    """(width, height) count of training-episode states in each cell, episodes ending at or
-    before `up_to_steps` env steps (prefill included)."""
-    counts = np.zeros((maze.width, maze.height), np.int64)
-    for _, path, end in episode_ends(replay_run):
+def episodes_up_to(run: Path, up_to_steps: int) -> Iterator[dict[str, np.ndarray]]:
+    """The readable training episodes of a run (prefill included) that end at or before
+    `up_to_steps` env steps, oldest first."""
+    for _, path, end in episode_ends(run):
         if end > up_to_steps:
-            break
+            return
         if (ep := read_episode_file(path)) is not None:
-            cells = maze.cell_of(ep["state"][:, :2])
-            np.add.at(counts, (cells[:, 0], cells[:, 1]), 1)
+            yield ep
+
+
+def visits_per_cell(episodes: Iterable[dict[str, np.ndarray]], maze: MazeLayout) -> np.ndarray:
+    """(width, height) count of the episodes' states in each cell."""
+    counts = np.zeros((maze.width, maze.height), np.int64)
+    for ep in episodes:
+        cells = maze.cell_of(ep["state"][:, :2])
+        np.add.at(counts, (cells[:, 0], cells[:, 1]), 1)
     return counts
 
 
@@ -70,6 +86,47 @@ def rank(values: np.ndarray) -> np.ndarray:
 
 def spearman(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.corrcoef(rank(a), rank(b))[0, 1])
+
+
+def decoded_positions(agent: Agent, states: State) -> np.ndarray:
+    """The (x, y) the decoder reads from latent states (T, N), float64 (T, N, 2)."""
+    with torch.no_grad(), agent.autocast():
+        return agent.wm.decoder(states.feat()).double().cpu().numpy()[..., :2]
+
+
+WALL_MARGIN = 0.25
+"""A move passes through a wall only when both its ends lie this far (a quarter cell) from the
+wall's line: the decoder's error on real paths, which slide along walls, is 0.1-0.2."""
+
+
+def wall_crossings(
+    core: PointMazeCore, maze: MazeLayout, pos: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Bool (T-1, N) each, of paths `pos` (T, N, 2) clipped to the maze: which moves pass through
+    a wall, both ends `WALL_MARGIN` from it (real moves never do; the env stops them), and which
+    jump a cell or more along an axis (not checked for walls)."""
+    pos = np.clip(pos, maze.low + 1e-6, maze.high - 1e-6)
+    start, delta = pos[:-1].reshape(-1, 2), (pos[1:] - pos[:-1]).reshape(-1, 2)
+    jump = (np.abs(delta) >= 1).any(1)
+    moves = core.crossings(start[~jump], delta[~jump])
+    begin, end = start[~jump], start[~jump] + delta[~jump]
+    clear = (np.abs(begin - moves.line) > WALL_MARGIN) & (np.abs(end - moves.line) > WALL_MARGIN)
+    through = np.zeros(len(delta), bool)
+    through[~jump] = (moves.blocked & clear).any(1)
+    return through.reshape(pos.shape[0] - 1, -1), jump.reshape(pos.shape[0] - 1, -1)
+
+
+def real_sequences(
+    episodes: Iterable[dict[str, np.ndarray]], cfg: Config, agent: Agent, seed: int
+) -> State:
+    """Posterior states (T, B) of a 16 x 50 sample of `episodes`, time first."""
+    replay = Replay(cfg.replay_capacity)
+    for ep in episodes:
+        replay.add(ep)
+    sample = replay.sample(16, 50, rng=np.random.default_rng(seed))
+    with torch.no_grad(), agent.autocast():
+        _, post, _ = agent.wm.loss(to_batch(sample, agent.wm.spec.kind, agent.device))
+    return post.map(lambda x: x.transpose(0, 1))
 
 
 def smooth_share(cells: np.ndarray, values: np.ndarray) -> float:
@@ -118,13 +175,15 @@ def main() -> None:
 
     cells = np.argwhere(maze.reachable).astype(np.float32)  # cell (i, j) is centred at (i, j)
     embed = agent.encode_goal(np.stack([env.goal_observation(c) for c in cells]))
-    scores = torch.stack(
-        [
-            peg_fitness(agent, latent, embed, cfg.planner.horizon, cfg.planner.last_returns)
-            for _ in range(ns.samples)
-        ]
-    )
+    scores, crossed, jumps = [], np.zeros(len(cells)), 0
+    for _ in range(ns.samples):
+        states, actions = achiever_rollout(agent, latent, embed, cfg.planner.horizon)
+        scores.append(rollout_fitness(agent, states, actions, cfg.planner.last_returns))
+        through, jumped = wall_crossings(env.core, maze, decoded_positions(agent, states))
+        crossed, jumps = crossed + through.sum(0), jumps + int(jumped.sum())
+    scores = torch.stack(scores)
     fitness, spread = scores.mean(0).cpu().numpy(), scores.std(0).cpu().numpy()
+    imagined_moves = ns.samples * cfg.planner.horizon * len(cells)
 
     picker = make_picker("peg", cfg, env)
     rng = np.random.default_rng(ns.seed)
@@ -136,7 +195,9 @@ def main() -> None:
     means = np.asarray(means)
 
     replay_run = ns.replay or ns.ckpt_dir
-    visits = visits_per_cell(replay_run, maze, steps)
+    visits = visits_per_cell(episodes_up_to(replay_run, steps), maze)
+    real = real_sequences(episodes_up_to(replay_run, steps), cfg, agent, ns.seed)
+    real_through, real_jumped = wall_crossings(env.core, maze, decoded_positions(agent, real))
     ij = cells.astype(int)
     cell_visits = visits[ij[:, 0], ij[:, 1]]
     dist = bfs_distances(maze, maze.start_cell)[ij[:, 0], ij[:, 1]]
@@ -166,14 +227,36 @@ def main() -> None:
             }
             for i in best
         ],
+        "imagined_wall_crossings_per_move": round(float(crossed.sum()) / imagined_moves, 4),
+        "imagined_jumps_per_move": round(jumps / imagined_moves, 4),
+        "real_decoded_wall_crossings_per_move": round(float(real_through.mean()), 4),
+        "real_decoded_jumps_per_move": round(float(real_jumped.mean()), 4),
         "search_means": np.round(means, 2).tolist(),
         "search_cells_visits": [int(visits[c[0], c[1]]) for c in searched],
         "median_visits": float(np.median(cell_visits)),
         "per_cell": {
-            "columns": ["x", "y", "fitness", "rollout_std", "visits", "cells_from_start"],
+            "columns": [
+                "x",
+                "y",
+                "fitness",
+                "rollout_std",
+                "visits",
+                "cells_from_start",
+                "imagined_wall_crossings_per_rollout",
+            ],
             "rows": [
-                [int(x), int(y), round(float(f), 4), round(float(s), 4), int(v), int(d)]
-                for (x, y), f, s, v, d in zip(ij, fitness, spread, cell_visits, dist, strict=True)
+                [
+                    int(x),
+                    int(y),
+                    round(float(f), 4),
+                    round(float(s), 4),
+                    int(v),
+                    int(d),
+                    round(c, 3),
+                ]
+                for (x, y), f, s, v, d, c in zip(
+                    ij, fitness, spread, cell_visits, dist, crossed / ns.samples, strict=True
+                )
             ],
         },
         "commit": commit(),

@@ -157,6 +157,7 @@ def test_fitness_map_scores_every_cell_and_counts_the_replay(trained_run, tmp_pa
     best = [b["fitness"] for b in report["best_cells"]]
     assert best == sorted(best, reverse=True) and best[0] == max(r[2] for r in rows)
     assert all(0 <= v <= 10 for mean in report["search_means"] for v in mean)
+    assert 0 <= report["real_decoded_wall_crossings_per_move"] <= 1
     assert (tmp_path / "map.png").stat().st_size > 0
 
 
@@ -175,6 +176,27 @@ def test_fitness_map_measures_have_known_answers():
     assert probe.smooth_share(cells, (x + y) % 2) < 0.05
     assert probe.spearman(x, np.exp(x)) == pytest.approx(1.0)
     assert probe.rank(np.array([5.0, 1.0, 5.0, 2.0])).tolist() == [2.5, 0.0, 2.5, 1.0]
+
+    from peg.envs.pointmaze import PointMazeCore, load_layout
+
+    maze = load_layout(None)
+    core = PointMazeCore(maze)
+    centres = np.argwhere(np.ones((maze.width - 1, maze.height), bool)).astype(float)
+    walled = core.crossings(centres, np.tile([0.6, 0.0], (len(centres), 1))).blocked[:, 0]
+    wall, open_ = centres[walled][0], centres[~walled][0]  # a wall to the right, and none
+    right = np.array([1.0, 0.0])
+    paths = np.stack(
+        [
+            [wall + 0.2 * right, wall + 0.8 * right],  # through the wall, both ends clear of it
+            [open_ + 0.2 * right, open_ + 0.8 * right],  # the same move without a wall
+            [wall + 0.4 * right, wall + 0.6 * right],  # across the wall's line within the margin
+            [wall, wall + right],  # a jump of a whole cell
+        ],
+        1,
+    )
+    through, jumped = probe.wall_crossings(core, maze, paths)
+    assert through[0].tolist() == [True, False, False, False]
+    assert jumped[0].tolist() == [False, False, False, True]
 
 
 def test_envs_lists_every_environment():
