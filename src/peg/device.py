@@ -13,16 +13,34 @@ from peg.errors import ConfigError
 
 
 def pick_device(name: str) -> torch.device:
-    """'auto' = CUDA when available, else CPU. Asking for 'cuda' without one is an error."""
+    """'auto' = CUDA when available, else CPU. Asking for 'cuda' without one is an error.
+    Picking CUDA also turns on TF32 for its float32 products (`use_tf32`)."""
     if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+        name = "cuda" if torch.cuda.is_available() else "cpu"
     if name == "cuda" and not torch.cuda.is_available():
         raise ConfigError(
             "device 'cuda' requested but no CUDA device is available; use cpu or auto"
         )
     if name not in ("cpu", "cuda"):
         raise ConfigError(f"unknown device {name!r}; valid choices: auto, cpu, cuda")
+    if name == "cuda":
+        use_tf32()
     return torch.device(name)
+
+
+def use_tf32() -> None:
+    """float32 matrix products and convolutions on CUDA in TF32 (10-bit mantissa inputs, float32
+    accumulation), as TensorFlow does by default since 2.4 and so the original did on Ampere
+    and later GPUs; PyTorch's default for products is full float32. Only the parts outside bf16
+    autocast run in float32. Uses torch's `fp32_precision` settings where it has them (the
+    legacy `allow_tf32` flags must not be mixed with them)."""
+    matmul, cudnn = torch.backends.cuda.matmul, torch.backends.cudnn
+    if hasattr(matmul, "fp32_precision"):
+        matmul.fp32_precision = "tf32"
+        cudnn.conv.fp32_precision = "tf32"
+    else:
+        matmul.allow_tf32 = True
+        cudnn.allow_tf32 = True
 
 
 @functools.cache
