@@ -89,8 +89,8 @@ def fitness_table(folder: Path) -> str:
         "never-visited cells (their mean fitness percentile)",
         "fitness variance a quadratic in (x, y) explains",
         "fitness range (rollout sd)",
-        "visits of the cells 8 searches end in (the median cell's)",
-        "achiever's imagined moves through a wall (decoded real moves)",
+        "visits of the cells the searches end in (the median cell's)",
+        "achiever's imagined moves through a wall, jumps of a cell (decoded real moves)",
     ]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     probes = [
@@ -108,9 +108,10 @@ def fitness_table(folder: Path) -> str:
             f"{p['unvisited_cells']}" + ("" if never is None else f" ({never:.2f})"),
             f"{p['fitness_r2_quadratic_xy']:.2f}",
             f"{low:.1f}-{high:.1f} ({p['rollout_std_mean']:.2f})",
-            f"{ends[0]:,}-{ends[-1]:,} ({p['median_visits']:,.0f})",
-            f"{p['imagined_wall_crossings_per_move']:.1%}"
-            f" ({p['real_decoded_wall_crossings_per_move']:.1%})",
+            f"{len(ends)} searches: {ends[0]:,}-{ends[-1]:,} ({p['median_visits']:,.0f})",
+            f"{p['imagined_wall_crossings_per_move']:.1%}, {p['imagined_jumps_per_move']:.1%}"
+            f" ({p['real_decoded_wall_crossings_per_move']:.1%},"
+            f" {p['real_decoded_jumps_per_move']:.1%})",
         ]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"

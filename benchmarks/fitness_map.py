@@ -4,31 +4,33 @@
         [--searches 8] [--seed 0]
 
 CKPT_DIR is a run directory, or a kept milestone (config.yaml and checkpoints, as the
-reproduction watcher keeps in runs/repro-milestones/RUN-M); its latest checkpoint is probed.
-Every cell centre of the maze is scored with the PEG fitness the picker maximises
-(`goals.fitness.peg_fitness`: the explorer's lambda-returns along the achiever's imagined
-rollout, from the posterior of the episode's first observation), averaged over `--samples`
-rollouts per goal (the achiever samples its actions). Beside it, how often the training
-episodes of RUN_DIR's replay (default CKPT_DIR; only those up to the checkpoint's env steps)
-visited each cell, and the means of `--searches` fresh CEM searches of the run's own PEG
+reproduction watcher keeps in runs/repro-milestones/RUN-M, with `--replay` the run itself); its
+latest checkpoint is probed. Every cell centre of the maze is scored with the PEG fitness the
+picker maximises (`goals.fitness.peg_fitness`: the explorer's lambda-returns along the
+achiever's imagined rollout, from the posterior of the episode's first observation), averaged
+over `--samples` rollouts per goal (the achiever samples its actions). Beside it, how often the
+training episodes of RUN_DIR's replay (default CKPT_DIR; only those up to the checkpoint's env
+steps) visited each cell, and the means of `--searches` fresh CEM searches of the run's own PEG
 picker (`PEGPicker.search`, the search a training episode runs). A picker that chases the
-frontier scores rarely visited cells highest. Whether the imagination respects the walls: the
-share of the achiever's imagined moves (decoded to (x, y)) that pass through a wall (both
-ends a quarter cell from it), against
-the same share of decoded posterior paths of real episodes (the decoder's own noise; real moves
-never pass). The printed JSON gives the rank correlation
-of fitness with visits over the reachable cells, the mean percentile of the never-visited
-cells' fitness, the share of the fitness a smooth quadratic in the goal's (x, y) explains
-(high: the fitness follows coordinates, not the maze), the best cells with their visits and
-maze distance from the start, the cells the searches ended in, and every cell's values.
-Reads the directories only.
+frontier scores rarely visited cells highest.
+
+Whether the imagination respects the walls: the share of the achiever's imagined moves, decoded
+to (x, y), that pass through a wall (both ends a quarter cell from it), against the same share
+of the decoded posterior of real episodes (the decoder's own error; real moves never pass).
+Moves of a cell or more along an axis are not checked for walls but counted apart as jumps, so
+the share through a wall is a lower bound.
+
+The printed JSON gives the rank correlation of fitness with visits over the reachable cells,
+the mean percentile of the never-visited cells' fitness, the share of the fitness a smooth
+quadratic in the goal's (x, y) explains (high: the fitness follows coordinates, not the maze),
+the best cells with their visits and maze distance from the start, the cells the searches
+ended in, the wall and jump shares, and every cell's values. Reads the directories only.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import subprocess
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 
@@ -38,6 +40,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 import torch
+from scipy.stats import spearmanr
 
 from peg.agent import Agent
 from peg.config import Config
@@ -49,6 +52,7 @@ from peg.models.rssm import State
 from peg.replay import Replay
 from peg.report.figures import read_episode_file
 from peg.report.goal_map import episode_ends, run_map
+from peg.report.reproduction import git_commit
 from peg.run.env_config import make_run_env
 from peg.run.evaluate import load_run
 from peg.run.trainer import to_batch
@@ -73,28 +77,13 @@ def visits_per_cell(episodes: Iterable[dict[str, np.ndarray]], maze: MazeLayout)
     return counts
 
 
-def rank(values: np.ndarray) -> np.ndarray:
-    """Average ranks (ties share their mean rank), for Spearman's correlation."""
-    order = np.argsort(values, kind="stable")
-    ranks = np.empty(len(values))
-    ranks[order] = np.arange(len(values))
-    for v in np.unique(values):
-        tied = values == v
-        ranks[tied] = ranks[tied].mean()
-    return ranks
-
-
-def spearman(a: np.ndarray, b: np.ndarray) -> float:
-    return float(np.corrcoef(rank(a), rank(b))[0, 1])
-
-
 def decoded_positions(agent: Agent, states: State) -> np.ndarray:
     """The (x, y) the decoder reads from latent states (T, N), float64 (T, N, 2)."""
     with torch.no_grad(), agent.autocast():
-        return agent.wm.decoder(states.feat()).double().cpu().numpy()[..., :2]
+        return agent.wm.predict_obs(states.feat()).double().cpu().numpy()[..., :2]
 
 
-WALL_MARGIN = 0.25
+CLEAR_OF_WALL = 0.25
 """A move passes through a wall only when both its ends lie this far (a quarter cell) from the
 wall's line: the decoder's error on real paths, which slide along walls, is 0.1-0.2."""
 
@@ -103,14 +92,16 @@ def wall_crossings(
     core: PointMazeCore, maze: MazeLayout, pos: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """Bool (T-1, N) each, of paths `pos` (T, N, 2) clipped to the maze: which moves pass through
-    a wall, both ends `WALL_MARGIN` from it (real moves never do; the env stops them), and which
+    a wall, both ends `CLEAR_OF_WALL` from it (real moves never do; the env stops them), and which
     jump a cell or more along an axis (not checked for walls)."""
     pos = np.clip(pos, maze.low + 1e-6, maze.high - 1e-6)
     start, delta = pos[:-1].reshape(-1, 2), (pos[1:] - pos[:-1]).reshape(-1, 2)
     jump = (np.abs(delta) >= 1).any(1)
-    moves = core.crossings(start[~jump], delta[~jump])
-    begin, end = start[~jump], start[~jump] + delta[~jump]
-    clear = (np.abs(begin - moves.line) > WALL_MARGIN) & (np.abs(end - moves.line) > WALL_MARGIN)
+    begin, step = start[~jump], delta[~jump]
+    moves = core.crossings(begin, step)
+    clear = (np.abs(begin - moves.line) > CLEAR_OF_WALL) & (
+        np.abs(begin + step - moves.line) > CLEAR_OF_WALL
+    )
     through = np.zeros(len(delta), bool)
     through[~jump] = (moves.blocked & clear).any(1)
     return through.reshape(pos.shape[0] - 1, -1), jump.reshape(pos.shape[0] - 1, -1)
@@ -138,20 +129,6 @@ def smooth_share(cells: np.ndarray, values: np.ndarray) -> float:
     return float(1 - (values - basis @ coef).var() / values.var())
 
 
-def commit() -> str:
-    """The short commit of the code this probe ran on (`+` when src/ or benchmarks/ has local
-    changes)."""
-    here = Path(__file__).parent
-    git = ["git", "-C", str(here)]
-    head = subprocess.run([*git, "rev-parse", "--short", "HEAD"], capture_output=True, text=True)
-    dirty = subprocess.run(
-        [*git, "status", "--porcelain", "-uno", ":/src", ":/benchmarks"],
-        capture_output=True,
-        text=True,
-    )
-    return head.stdout.strip() + ("+" if dirty.stdout.strip() else "")
-
-
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("ckpt_dir", type=Path)
@@ -168,6 +145,13 @@ def main() -> None:
     cfg, agent, state = load_run(ns.ckpt_dir)
     torch.manual_seed(ns.seed)
     steps = int(state["counters"]["env_steps"])
+    replay_run = ns.replay or ns.ckpt_dir
+    episodes = list(episodes_up_to(replay_run, steps))
+    if not episodes:
+        parser.error(
+            f"{str(replay_run)!r} has no episode files up to the checkpoint's {steps} env steps; "
+            "give the run itself with --replay RUN_DIR"
+        )
     maze = load_layout(cfg.pointmaze.layout)
     env = make_run_env(cfg)
     obs, info = env.reset(seed=ns.seed)
@@ -194,10 +178,10 @@ def main() -> None:
         means.append(picker.mean.copy())
     means = np.asarray(means)
 
-    replay_run = ns.replay or ns.ckpt_dir
-    visits = visits_per_cell(episodes_up_to(replay_run, steps), maze)
-    real = real_sequences(episodes_up_to(replay_run, steps), cfg, agent, ns.seed)
+    visits = visits_per_cell(episodes, maze)
+    real = real_sequences(episodes, cfg, agent, ns.seed)
     real_through, real_jumped = wall_crossings(env.core, maze, decoded_positions(agent, real))
+    env.close()
     ij = cells.astype(int)
     cell_visits = visits[ij[:, 0], ij[:, 1]]
     dist = bfs_distances(maze, maze.start_cell)[ij[:, 0], ij[:, 1]]
@@ -207,8 +191,9 @@ def main() -> None:
         "ckpt_dir": str(ns.ckpt_dir),
         "env_steps": steps,
         "samples_per_cell": ns.samples,
-        "spearman_fitness_visits": round(spearman(fitness, cell_visits.astype(float)), 3),
-        "spearman_fitness_distance": round(spearman(fitness, dist.astype(float)), 3),
+        "searches": ns.searches,
+        "spearman_fitness_visits": round(float(spearmanr(fitness, cell_visits).statistic), 3),
+        "spearman_fitness_distance": round(float(spearmanr(fitness, dist).statistic), 3),
         "fitness_r2_quadratic_xy": round(smooth_share(cells.astype(float), fitness), 3),
         "unvisited_cells": int((cell_visits == 0).sum()),
         "unvisited_fitness_percentile": (
@@ -259,7 +244,7 @@ def main() -> None:
                 )
             ],
         },
-        "commit": commit(),
+        "commit": git_commit(Path(__file__).parent, ("src", "benchmarks")),
     }
     print(json.dumps(report))
 

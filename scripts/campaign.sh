@@ -48,8 +48,12 @@ if [ "${1:-}" = "save" ]; then
       [ -d "$kept" ] || continue
       kept="${kept%/checkpoints}"; out="$SAVE/$name/fitness_${kept##*-}"
       [ -f "$out.json" ] && continue  # probed once; the checkpoint does not change
-      OMP_NUM_THREADS=1 nice -n 19 .venv/bin/python benchmarks/fitness_map.py "$kept" \
-        --replay "$dir" --out "$out.png" >"$out.json.part" && mv "$out.json.part" "$out.json"
+      if OMP_NUM_THREADS=1 nice -n 19 .venv/bin/python benchmarks/fitness_map.py "$kept" \
+        --replay "$dir" --out "$out.png" >"$out.json.part"; then
+        mv "$out.json.part" "$out.json"
+      else
+        rm -f "$out.json.part"; echo "campaign.sh: the fitness probe of $kept failed" >&2
+      fi
     done
   done
   [ -f "$RUNS/reproduction_watch.log" ] && cp "$RUNS/reproduction_watch.log" "$SAVE/"

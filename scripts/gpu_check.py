@@ -409,11 +409,7 @@ if torch.cuda.is_available():
 from peg.device import pick_device, resolve_precision
 device = pick_device(sys.argv[1])
 out |= {"peg_device": str(device), "peg_auto_precision": resolve_precision("auto", device)}
-matmul = torch.backends.cuda.matmul
-out["cuda_fp32_matmul"] = (
-    matmul.fp32_precision if hasattr(matmul, "fp32_precision") else
-    ("tf32" if matmul.allow_tf32 else "ieee")
-)
+out["float32_matmul_precision"] = torch.get_float32_matmul_precision()  # "high": TF32
 print(json.dumps(out))
 """
 

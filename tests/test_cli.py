@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -136,67 +137,86 @@ def test_eval_is_reproducible_whatever_the_global_rng(trained_run, monkeypatch):
     np.testing.assert_array_equal(recorded[0], recorded[1])
 
 
+FITNESS_MAP = Path(__file__).parents[1] / "benchmarks" / "fitness_map.py"
+
+
 @pytest.mark.slow
 def test_fitness_map_scores_every_cell_and_counts_the_replay(trained_run, tmp_path):
-    """benchmarks/fitness_map.py on a real run: one fitness per reachable cell, visits that add
-    up to the replay's states, the best cells in fitness order, searches inside the box."""
+    """benchmarks/fitness_map.py on a real run: one fitness per reachable cell, the visits of
+    every cell as the replay's states give them, the best cells in fitness order; a directory
+    without episodes is refused in one line."""
+    from peg.envs.pointmaze import load_layout
     from peg.report.figures import iter_episodes
 
     logdir, *_ = trained_run
-    script = Path(__file__).parents[1] / "benchmarks" / "fitness_map.py"
     args = [str(logdir), "--out", str(tmp_path / "map.png"), "--samples", "2", "--searches", "2"]
     out = subprocess.run(
-        [sys.executable, str(script), *args], capture_output=True, text=True, timeout=600
+        [sys.executable, str(FITNESS_MAP), *args], capture_output=True, text=True, timeout=600
     )
     assert out.returncode == 0, out.stderr
     report = json.loads(out.stdout)
     rows = report["per_cell"]["rows"]
     assert len(rows) == 100 and len({(r[0], r[1]) for r in rows}) == 100
-    states = sum(len(ep["state"]) for ep in iter_episodes(logdir / "replay"))
-    assert sum(r[4] for r in rows) == states  # the debug run's every episode ends by 500 steps
+    maze = load_layout(None)
+    expected = np.zeros((10, 10), int)
+    for ep in iter_episodes(logdir / "replay"):  # the debug run's every episode ends by 500 steps
+        np.add.at(expected, tuple(maze.cell_of(ep["state"][:, :2]).T), 1)
+    assert {(r[0], r[1]): r[4] for r in rows} == {
+        (x, y): int(expected[x, y]) for x in range(10) for y in range(10)
+    }
     best = [b["fitness"] for b in report["best_cells"]]
     assert best == sorted(best, reverse=True) and best[0] == max(r[2] for r in rows)
-    assert all(0 <= v <= 10 for mean in report["search_means"] for v in mean)
-    assert 0 <= report["real_decoded_wall_crossings_per_move"] <= 1
+    assert len(report["search_means"]) == report["searches"] == 2
     assert (tmp_path / "map.png").stat().st_size > 0
+
+    bare = tmp_path / "milestone"  # a kept milestone: config and checkpoints, no replay
+    bare.mkdir()
+    shutil.copy(logdir / "config.yaml", bare)
+    shutil.copytree(logdir / "checkpoints", bare / "checkpoints")
+    refused = subprocess.run(
+        [sys.executable, str(FITNESS_MAP), str(bare), "--out", str(tmp_path / "x.png")],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert refused.returncode == 2 and "--replay" in refused.stderr.strip().splitlines()[-1]
+    assert "Traceback" not in refused.stderr
 
 
 def test_fitness_map_measures_have_known_answers():
-    """A quadratic in (x, y) is all smooth, a checkerboard (cells split by walls) almost not;
-    Spearman's rank correlation is 1 for any increasing map and ties share their rank."""
+    """A quadratic in (x, y) is all smooth, a checkerboard (cells split by walls) almost not; a
+    move through a wall counts, along either axis, unless it ends within a quarter cell of it."""
     import importlib.util
 
-    path = Path(__file__).parents[1] / "benchmarks" / "fitness_map.py"
-    spec = importlib.util.spec_from_file_location("fitness_map", path)
+    from peg.envs.pointmaze import PointMazeCore, load_layout
+
+    spec = importlib.util.spec_from_file_location("fitness_map", FITNESS_MAP)
     probe = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(probe)
     cells = np.argwhere(np.ones((10, 10), bool)).astype(float)
     x, y = cells.T
     assert probe.smooth_share(cells, 3 + x - 0.5 * y * y + 0.1 * x * y) == pytest.approx(1.0)
     assert probe.smooth_share(cells, (x + y) % 2) < 0.05
-    assert probe.spearman(x, np.exp(x)) == pytest.approx(1.0)
-    assert probe.rank(np.array([5.0, 1.0, 5.0, 2.0])).tolist() == [2.5, 0.0, 2.5, 1.0]
-
-    from peg.envs.pointmaze import PointMazeCore, load_layout
 
     maze = load_layout(None)
     core = PointMazeCore(maze)
-    centres = np.argwhere(np.ones((maze.width - 1, maze.height), bool)).astype(float)
-    walled = core.crossings(centres, np.tile([0.6, 0.0], (len(centres), 1))).blocked[:, 0]
-    wall, open_ = centres[walled][0], centres[~walled][0]  # a wall to the right, and none
-    right = np.array([1.0, 0.0])
-    paths = np.stack(
-        [
-            [wall + 0.2 * right, wall + 0.8 * right],  # through the wall, both ends clear of it
-            [open_ + 0.2 * right, open_ + 0.8 * right],  # the same move without a wall
-            [wall + 0.4 * right, wall + 0.6 * right],  # across the wall's line within the margin
-            [wall, wall + right],  # a jump of a whole cell
-        ],
-        1,
-    )
-    through, jumped = probe.wall_crossings(core, maze, paths)
-    assert through[0].tolist() == [True, False, False, False]
-    assert jumped[0].tolist() == [False, False, False, True]
+    for axis in (np.array([1.0, 0.0]), np.array([0.0, 1.0])):
+        inner = np.argwhere(np.ones((10, 10), bool)).astype(float)
+        inner = inner[inner @ axis < 9]  # a neighbour along the axis
+        walled = core.crossings(inner, np.tile(0.6 * axis, (len(inner), 1))).blocked.any(1)
+        wall, open_ = inner[walled][0], inner[~walled][0]  # a wall ahead, and none
+        paths = np.stack(
+            [
+                [wall + 0.2 * axis, wall + 0.8 * axis],  # through the wall, both ends clear
+                [open_ + 0.2 * axis, open_ + 0.8 * axis],  # the same move without a wall
+                [wall + 0.4 * axis, wall + 0.6 * axis],  # across the line, within the margin
+                [wall, wall + axis],  # a jump of a whole cell
+            ],
+            1,
+        )
+        through, jumped = probe.wall_crossings(core, maze, paths)
+        assert through[0].tolist() == [True, False, False, False], axis
+        assert jumped[0].tolist() == [False, False, False, True], axis
 
 
 def test_envs_lists_every_environment():

@@ -46,7 +46,7 @@ def test_smoke_run_does_every_step_within_its_budget(tmp_path):
     assert parts["wheels"]["status"] == ("ok" if wheels else "skipped")
     assert parts["nvidia_smi"]["status"] == ("ok" if shutil.which("nvidia-smi") else "skipped")
     assert parts["torch"]["status"] == "ok" and parts["torch"]["peg_device"] == "cpu"
-    assert parts["torch"]["cuda_fp32_matmul"] in ("none", "ieee")  # TF32 only once CUDA is picked
+    assert parts["torch"]["float32_matmul_precision"] == "highest"  # TF32 only on CUDA
     assert parts["torch"]["versions"]["torch"]
 
     tests = parts["tests"]

@@ -29,18 +29,13 @@ def pick_device(name: str) -> torch.device:
 
 
 def use_tf32() -> None:
-    """float32 matrix products and convolutions on CUDA in TF32 (10-bit mantissa inputs, float32
-    accumulation), as TensorFlow does by default since 2.4 and so the original did on Ampere
-    and later GPUs; PyTorch's default for products is full float32. Only the parts outside bf16
-    autocast run in float32. Uses torch's `fp32_precision` settings where it has them (the
-    legacy `allow_tf32` flags must not be mixed with them)."""
-    matmul, cudnn = torch.backends.cuda.matmul, torch.backends.cudnn
-    if hasattr(matmul, "fp32_precision"):
-        matmul.fp32_precision = "tf32"
-        cudnn.conv.fp32_precision = "tf32"
-    else:
-        matmul.allow_tf32 = True
-        cudnn.allow_tf32 = True
+    """float32 matrix products on CUDA in TF32 (10-bit mantissa inputs, float32 accumulation),
+    as TensorFlow does by default since 2.4 and so the original did on Ampere and later GPUs;
+    PyTorch's default is full float32 (its cuDNN convolutions are TF32 already). Only what runs
+    outside bf16 autocast is float32: with `--precision fp32`, everything. Through
+    `torch.set_float32_matmul_precision`, so torch's newer per-backend settings and its legacy
+    flags agree (torch raises when a program mixes them)."""
+    torch.set_float32_matmul_precision("high")
 
 
 @functools.cache

@@ -8,6 +8,7 @@ import csv
 import platform
 import shutil
 import subprocess
+from collections.abc import Sequence
 from pathlib import Path
 
 import matplotlib
@@ -90,18 +91,25 @@ def paper_final(rows: list[Row], env: str, method: str) -> tuple[int, float] | N
 
 
 # ------------------------------------------------------------------------ one measured row
-def _git_commit(where: Path) -> str:
+def git_commit(where: Path, dirty_paths: Sequence[str] = ()) -> str:
+    """The short commit of the repository holding `where` ('' outside one), with '+' when any
+    of `dirty_paths` (top-level paths such as 'src') has uncommitted changes."""
+    git = ["git", "-C", str(where)]
     try:
-        out = subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"],
-            cwd=where,
+        head = subprocess.run(
+            [*git, "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True
+        ).stdout.strip()
+        if not dirty_paths:
+            return head
+        changed = subprocess.run(
+            [*git, "status", "--porcelain", "-uno", *(f":/{p}" for p in dirty_paths)],
             capture_output=True,
             text=True,
             check=True,
-        )
+        ).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
         return ""
-    return out.stdout.strip()
+    return head + ("+" if changed else "")
 
 
 def machine() -> str:
@@ -145,7 +153,7 @@ def measure_row(logdir: Path, episodes: int, seed: int = 0) -> Row:
         "success_mean": f"{float(result['success_mean']):.4f}",
         "episodes_per_goal": str(episodes),
         "source": "peg",
-        "commit": _git_commit(Path(__file__).parent),
+        "commit": git_commit(Path(__file__).parent),
         "machine": machine(),
     }
 
