@@ -27,6 +27,11 @@ CAMPAIGN=(
   "pointmaze-novelty-s0|--env pointmaze --method novelty --novelty.generations 1 --preset cpu --seed 0"
 )
 
+# Detached at the lowest priority. nice alone is not enough: setsid gives the process its own
+# scheduler autogroup, and the kernel shares the CPU between autogroups by each group's own nice
+# value (0 by default), so the new group is reniced from inside it too.
+LOWEST=(setsid bash -c 'echo 19 >/proc/self/autogroup 2>/dev/null; exec nice -n 19 "$@"' lowest)
+
 running() {  # the pid of the peg train holding logdir $1's run lock, if any
   .venv/bin/python -c 'import sys; from peg.run.rundir import lock_holder
 print(lock_holder(sys.argv[1]) or "")' "$1"
@@ -106,7 +111,7 @@ if [ "${1:-}" != "status" ]; then
     name="${entry%%|*}"; args="${entry#*|}"; dir="$RUNS/$name"
     if [ -n "$(running "$dir")" ]; then continue; fi
     # shellcheck disable=SC2086  # args is a list of flags
-    PYTHONPATH="$CODE/src" OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 setsid nice -n 19 \
+    PYTHONPATH="$CODE/src" OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 "${LOWEST[@]}" \
       .venv/bin/python -m peg.cli train $args --steps "$STEPS" --logdir "$dir" \
       >>"$RUNS/$name.log" 2>&1 </dev/null &
     echo "started $name (pid $!)"
@@ -115,7 +120,7 @@ if [ "${1:-}" != "status" ]; then
   # One evaluation (5 episodes per goal) per 5e4 env steps of each run into reproduction.csv.
   if ! pgrep -f "benchmarks/reproduction_watch.py" >/dev/null; then
     dirs=(); for entry in "${CAMPAIGN[@]}"; do dirs+=("$RUNS/${entry%%|*}"); done
-    PYTHONPATH="$CODE/src" OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 setsid nice -n 19 \
+    PYTHONPATH="$CODE/src" OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 "${LOWEST[@]}" \
       .venv/bin/python "$CODE/benchmarks/reproduction_watch.py" "${dirs[@]}" \
       --keep "${RUNS}-milestones" \
       >>"$RUNS/reproduction_watch.log" 2>&1 </dev/null &

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import signal
 
 # As `import peg` does, before torch loads libgomp: its default spin-wait makes small ops several
 # times slower when the cores are shared (in-process tests ran 4x slower than `peg train`).
@@ -27,6 +28,11 @@ def pytest_addoption(parser: pytest.Parser) -> None:
 
 
 def pytest_configure(config: pytest.Config) -> None:
+    # A suite started in the background by a shell without job control has SIGINT ignored, and
+    # so would every `peg train` it starts (children inherit an ignored signal, not a handler):
+    # the tests that stop one with SIGINT need the default back.
+    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
     if config.getoption("--device") == "cuda" and not torch.cuda.is_available():
         raise pytest.UsageError("--device cuda: no CUDA device is available")
 
