@@ -87,9 +87,10 @@ def fitness_table(folder: Path) -> str:
         "run, milestone (checkpoint)",
         "rank correlation of fitness with visits",
         "never-visited cells (their mean fitness percentile)",
+        "best cell's visits",
         "fitness variance a quadratic in (x, y) explains",
         "fitness range (rollout sd)",
-        "visits of the cells the searches end in (the median cell's)",
+        "searches: visits of the cells they end in (the median cell's); their fitness percentile",
         "achiever's imagined moves through a wall, jumps of a cell (decoded real moves)",
     ]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
@@ -102,13 +103,16 @@ def fitness_table(folder: Path) -> str:
         never = p["unvisited_fitness_percentile"]
         low, high = p["fitness_range"]
         ends = sorted(p["search_cells_visits"])
+        ranks = p["search_cells_fitness_percentile"]
         cells = [
             f"{run.name.removeprefix('pointmaze-')}, {m:,} ({p['env_steps']:,})",
             f"{p['spearman_fitness_visits']:.2f}",
             f"{p['unvisited_cells']}" + ("" if never is None else f" ({never:.2f})"),
+            f"{p['best_cells'][0]['visits']:,}",
             f"{p['fitness_r2_quadratic_xy']:.2f}",
             f"{low:.1f}-{high:.1f} ({p['rollout_std_mean']:.2f})",
-            f"{len(ends)} searches: {ends[0]:,}-{ends[-1]:,} ({p['median_visits']:,.0f})",
+            f"{len(ends)}: {ends[0]:,}-{ends[-1]:,} ({p['median_visits']:,.0f});"
+            f" {min(ranks):.2f}-{max(ranks):.2f}",
             f"{p['imagined_wall_crossings_per_move']:.1%}, {p['imagined_jumps_per_move']:.1%}"
             f" ({p['real_decoded_wall_crossings_per_move']:.1%},"
             f" {p['real_decoded_jumps_per_move']:.1%})",

@@ -23,8 +23,9 @@ the share through a wall is a lower bound.
 The printed JSON gives the rank correlation of fitness with visits over the reachable cells,
 the mean percentile of the never-visited cells' fitness, the share of the fitness a smooth
 quadratic in the goal's (x, y) explains (high: the fitness follows coordinates, not the maze),
-the best cells with their visits and maze distance from the start, the cells the searches
-ended in, the wall and jump shares, and every cell's values. Reads the directories only.
+the best cells with their visits and maze distance from the start, the visits and fitness
+percentile of the cells the searches ended in, the wall and jump shares, and every cell's
+values. Reads the directories only.
 """
 
 from __future__ import annotations
@@ -187,6 +188,8 @@ def main() -> None:
     dist = bfs_distances(maze, maze.start_cell)[ij[:, 0], ij[:, 1]]
     best = np.argsort(fitness)[::-1][:5]
     searched = maze.cell_of(means)
+    grid = np.full((maze.width, maze.height), np.nan)  # fitness by cell, for lookups and the map
+    grid[ij[:, 0], ij[:, 1]] = fitness
     report = {
         "ckpt_dir": str(ns.ckpt_dir),
         "env_steps": steps,
@@ -218,6 +221,9 @@ def main() -> None:
         "real_decoded_jumps_per_move": round(float(real_jumped.mean()), 4),
         "search_means": np.round(means, 2).tolist(),
         "search_cells_visits": [int(visits[c[0], c[1]]) for c in searched],
+        "search_cells_fitness_percentile": [
+            round(float((fitness < grid[c[0], c[1]]).mean()), 3) for c in searched
+        ],
         "median_visits": float(np.median(cell_visits)),
         "per_cell": {
             "columns": [
@@ -250,8 +256,6 @@ def main() -> None:
 
     background, extent = run_map(ns.ckpt_dir)
     fig, axes = plt.subplots(1, 2, figsize=(8, 4))
-    grid = np.full((maze.width, maze.height), np.nan)
-    grid[ij[:, 0], ij[:, 1]] = fitness
     layers = (
         (grid, f"PEG fitness per cell ({ns.samples} rollouts)", "viridis"),
         (np.log10(1 + visits.astype(float)), "log10(1 + visits) up to the checkpoint", "magma"),

@@ -167,6 +167,12 @@ def test_fitness_map_scores_every_cell_and_counts_the_replay(trained_run, tmp_pa
     best = [b["fitness"] for b in report["best_cells"]]
     assert best == sorted(best, reverse=True) and best[0] == max(r[2] for r in rows)
     assert len(report["search_means"]) == report["searches"] == 2
+    fitness = {(r[0], r[1]): r[2] for r in rows}
+    ends = [tuple(maze.cell_of(np.array(mean)).tolist()) for mean in report["search_means"]]
+    assert report["search_cells_visits"] == [int(expected[c]) for c in ends]
+    assert report["search_cells_fitness_percentile"] == [  # a cell apart at most: rows are rounded
+        pytest.approx(np.mean([f < fitness[c] for f in fitness.values()]), abs=0.011) for c in ends
+    ]
     assert (tmp_path / "map.png").stat().st_size > 0
 
     bare = tmp_path / "milestone"  # a kept milestone: config and checkpoints, no replay
