@@ -1,7 +1,7 @@
 """Where PEG's goal fitness peaks on the Point Maze, against where the run has been.
 
     python benchmarks/fitness_map.py CKPT_DIR --out OUT.png [--replay RUN_DIR] [--samples 16]
-        [--searches 8] [--seed 0]
+        [--searches 8] [--seed 0] [--search-start X Y STD]
 
 CKPT_DIR is a run directory, or a kept milestone (config.yaml and checkpoints, as the
 reproduction watcher keeps in runs/repro-milestones/RUN-M, with `--replay` the run itself); its
@@ -11,8 +11,9 @@ achiever's imagined rollout, from the posterior of the episode's first observati
 over `--samples` rollouts per goal (the achiever samples its actions). Beside it, how often the
 training episodes of RUN_DIR's replay (default CKPT_DIR; only those up to the checkpoint's env
 steps) visited each cell, and the means of `--searches` fresh CEM searches of the run's own PEG
-picker (`PEGPicker.search`, the search a training episode runs). A picker that chases the
-frontier scores rarely visited cells highest.
+picker (`PEGPicker.search`, the search a training episode runs; `--search-start` starts them
+from another Gaussian, a what-if). A picker that chases the frontier scores rarely visited
+cells highest.
 
 Whether the imagination respects the walls: the share of the achiever's imagined moves, decoded
 to (x, y), that pass through a wall (both ends a quarter cell from it), against the same share
@@ -138,6 +139,14 @@ def main() -> None:
     parser.add_argument("--samples", type=int, default=16, help="rollouts per cell")
     parser.add_argument("--searches", type=int, default=8, help="fresh CEM searches")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--search-start",
+        type=float,
+        nargs=3,
+        metavar=("X", "Y", "STD"),
+        default=None,
+        help="start the searches from N((X, Y), STD^2) instead of the run's planner setting",
+    )
     ns = parser.parse_args()
     if ns.samples < 2 or ns.searches < 1:
         parser.error(
@@ -170,6 +179,9 @@ def main() -> None:
     fitness, spread = scores.mean(0).cpu().numpy(), scores.std(0).cpu().numpy()
     imagined_moves = ns.samples * cfg.planner.horizon * len(cells)
 
+    if ns.search_start is not None:  # a what-if: the fitness above is unchanged
+        *mean, std = ns.search_start
+        cfg.planner.init_mean, cfg.planner.init_std = tuple(mean), std
     picker = make_picker("peg", cfg, env)
     rng = np.random.default_rng(ns.seed)
     ctx = PickContext(agent, env, None, latent, info["state"], rng)  # type: ignore[arg-type]
@@ -195,6 +207,7 @@ def main() -> None:
         "env_steps": steps,
         "samples_per_cell": ns.samples,
         "searches": ns.searches,
+        "search_start": {"mean": cfg.planner.init_mean, "std": cfg.planner.init_std},
         "spearman_fitness_visits": round(float(spearmanr(fitness, cell_visits).statistic), 3),
         "spearman_fitness_distance": round(float(spearmanr(fitness, dist).statistic), 3),
         "fitness_r2_quadratic_xy": round(smooth_share(cells.astype(float), fitness), 3),
