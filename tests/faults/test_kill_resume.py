@@ -140,3 +140,23 @@ def test_resume_shows_the_picker_the_episodes_after_the_checkpoint(debug_cfg, tm
     # The RNG is not the checkpoint's: the next episodes are not replays of the two kept ones.
     assert resumed.rng.bit_generator.state != rng_at_checkpoint
     resumed.logger.close()
+
+
+def test_a_batch_cut_by_a_kill_between_its_writes_is_completed_not_repeated(debug_cfg, tmp_path):
+    """A SIGKILL between the episode writes of one batch leaves part of it on disk: the resumed
+    run collects only the episodes that batch lacks, so it ends at the steps, episodes and final
+    evaluation of an uninterrupted run (before, it went on in whole batches, 50 steps past)."""
+    cfg = debug_cfg  # 2 envs
+    cfg.logdir, cfg.steps = str(tmp_path / "run"), 300
+    Trainer(cfg).train()
+    crashed = Trainer(cfg)
+    crashed.collect(random_actions=False)  # episodes 6 and 7 written...
+    crashed.logger.close()
+    second = episode_files(cfg.logdir)[-1]
+    assert second.name.startswith("ep-00000007-")
+    second.unlink()  # ...the kill came between the two writes: only episode 6 is on disk
+    cfg.steps = 400
+    resumed = Trainer(cfg)
+    assert resumed.episodes == 7
+    resumed.train()
+    check_finished_run(cfg.logdir, 400)

@@ -252,7 +252,9 @@ class Trainer:
         return metrics
 
     def collect(self, random_actions: bool) -> list[dict[str, np.ndarray]]:
-        """One batch of episodes, one per env, written to the replay. With the policies acting,
+        """One batch of episodes, one per env, written to the replay (after a SIGKILL between
+        the writes of a batch, only the episodes that batch still lacks, so the batches stay
+        aligned and the run ends at the steps of an uninterrupted one). With the policies acting,
         the updates their steps are owed run after each lockstep step, so no policy acts on
         weights more than one lockstep step behind.
 
@@ -262,7 +264,7 @@ class Trainer:
         collects the same batch again, as if never stopped."""
         faults.point("collect")
         self.batch_start = copy.deepcopy(self.state())  # (cheap next to a batch's updates)
-        n = len(self.envs)
+        n = len(self.envs) - self.episodes % len(self.envs)
         first = self.episodes
         plans = [self.schedule.plan(first + i) for i in range(n)]
         goals = self.envs[0].eval_goals()
@@ -281,7 +283,7 @@ class Trainer:
 
         ge = self.cfg.go_explore
         episodes = rollout(
-            self.envs,
+            self.envs[:n],
             None if random_actions else self.agent,
             plans,
             choose,
