@@ -51,8 +51,7 @@ from peg.goals.base import PickContext
 from peg.goals.fitness import achiever_rollout, rollout_fitness
 from peg.goals.registry import make_picker
 from peg.models.rssm import State
-from peg.replay import Replay
-from peg.report.figures import read_episode_file
+from peg.report.figures import episodes_sample, read_episode_file
 from peg.report.goal_map import episode_ends, run_map
 from peg.report.reproduction import git_commit
 from peg.run.env_config import make_run_env
@@ -113,13 +112,15 @@ def real_sequences(
     episodes: Iterable[dict[str, np.ndarray]], cfg: Config, agent: Agent, seed: int
 ) -> State:
     """Posterior states (T, B) of a 16 x 50 sample of `episodes`, time first."""
-    replay = Replay(cfg.replay_capacity)
-    for ep in episodes:
-        replay.add(ep)
-    sample = replay.sample(16, 50, rng=np.random.default_rng(seed))
+    sample = episodes_sample(episodes, cfg.replay_capacity, seed)
     with torch.no_grad(), agent.autocast():
         _, post, _ = agent.wm.loss(to_batch(sample, agent.wm.spec.kind, agent.device))
     return post.map(lambda x: x.transpose(0, 1))
+
+
+def percentiles(values: np.ndarray, of: np.ndarray) -> np.ndarray:
+    """The share of `values` below each of `of`: its percentile among them, in [0, 1)."""
+    return (values[None, :] < np.asarray(of)[:, None]).mean(1)
 
 
 def smooth_share(cells: np.ndarray, values: np.ndarray) -> float:
@@ -213,7 +214,7 @@ def main() -> None:
         "fitness_r2_quadratic_xy": round(smooth_share(cells.astype(float), fitness), 3),
         "unvisited_cells": int((cell_visits == 0).sum()),
         "unvisited_fitness_percentile": (
-            round(float(np.mean([(fitness < f).mean() for f in fitness[cell_visits == 0]])), 3)
+            round(float(percentiles(fitness, fitness[cell_visits == 0]).mean()), 3)
             if (cell_visits == 0).any()
             else None
         ),
@@ -235,7 +236,7 @@ def main() -> None:
         "search_means": np.round(means, 2).tolist(),
         "search_cells_visits": [int(visits[c[0], c[1]]) for c in searched],
         "search_cells_fitness_percentile": [
-            round(float((fitness < grid[c[0], c[1]]).mean()), 3) for c in searched
+            round(float(v), 3) for v in percentiles(fitness, grid[searched[:, 0], searched[:, 1]])
         ],
         "median_visits": float(np.median(cell_visits)),
         "per_cell": {

@@ -15,7 +15,7 @@ from __future__ import annotations
 import json
 import math
 import re
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -156,15 +156,25 @@ def save_figure_and_rows(
     return saved
 
 
+def episodes_sample(
+    episodes: Iterable[dict[str, np.ndarray]],
+    capacity: int,
+    seed: int,
+    batch: int = 16,
+    length: int = 50,
+) -> dict[str, np.ndarray]:
+    """A (batch, length) replay sample drawn with `seed` from `episodes`, held in memory."""
+    replay = Replay(capacity)
+    for episode in episodes:
+        replay.add(episode)
+    return replay.sample(batch, length, rng=np.random.default_rng(seed))
+
+
 def replay_sample(
     replay_dir: Path, capacity: int, seed: int, batch: int = 16, length: int = 50
 ) -> dict[str, np.ndarray]:
-    """A (batch, length) replay sample drawn with `seed` from every readable episode of a replay
-    directory, loaded into memory (the directory is only read)."""
-    replay = Replay(capacity)
-    for episode in iter_episodes(replay_dir):
-        replay.add(episode)
-    return replay.sample(batch, length, rng=np.random.default_rng(seed))
+    """`episodes_sample` of every readable episode of a replay directory (only read)."""
+    return episodes_sample(iter_episodes(replay_dir), capacity, seed, batch, length)
 
 
 def read_episodes(replay_dir: Path, last: int = 1) -> list[dict[str, np.ndarray]]:
