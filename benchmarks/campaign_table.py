@@ -6,9 +6,11 @@
 One row per 5e4 env steps that a campaign run has reached: each run's success (its
 reproduction.csv row, 5 episodes per goal, at the checkpoint's env steps), the paper's PEG at
 those steps, the maze cells visited by each run and by random actions (DIR/coverage.json) and
-each run's reach (DIR/NAME/rings_STEPS.jsonl). A second table: what PEG's goal fitness rewards
-at each kept milestone of each run (DIR/NAME/fitness_STEPS.json, `benchmarks/fitness_map.py`).
-The tables replace the page's two generated blocks; `scripts/campaign.sh save` runs it.
+each run's reach (DIR/NAME/rings_STEPS.jsonl). In a second block, from the fitness probe of
+each kept milestone of each run (DIR/NAME/fitness_STEPS.json, `benchmarks/fitness_map.py`): what
+PEG's goal fitness rewards, and where the achiever's imagined rollouts end with the explorer's
+intrinsic reward on their states. The tables replace the page's two generated blocks;
+`scripts/campaign.sh save` runs it.
 """
 
 from __future__ import annotations
@@ -47,7 +49,7 @@ def table(folder: Path, csv_rows: list[dict[str, str]]) -> str:
         f"cells visited: {' / '.join([*names, 'random'])}",
         f"reach (success over every cell): {' / '.join(names)}",
     ]
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    rows = []
     ours = {}
     for run in runs:
         like = run_identity(run)
@@ -77,12 +79,34 @@ def table(folder: Path, csv_rows: list[dict[str, str]]) -> str:
             else:
                 reached.append("-")
         cells.append(" / ".join(reached))
-        lines.append(f"| {m:,} | " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
+        rows.append([f"{m:,}", *cells])
+    return markdown(head, rows)
+
+
+def fitness_probes(folder: Path) -> list[tuple[str, dict]]:
+    """The fitness probes kept in `folder`, by milestone and PEG first: (row label, probe)."""
+    probes = [
+        (int(path.stem.removeprefix("fitness_")), run, json.loads(path.read_text()))
+        for run in campaign_runs(folder)
+        for path in run.glob("fitness_*.json")
+    ]
+    return [
+        (f"{run.name.removeprefix('pointmaze-')}, {m:,} ({p['env_steps']:,})", p)
+        for m, run, p in sorted(probes, key=lambda x: (x[0], "-peg-" not in x[1].name))
+    ]
+
+
+def markdown(head: list[str], rows: list[list[str]]) -> str:
+    """A Markdown table."""
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    return "\n".join(lines + ["| " + " | ".join(row) + " |" for row in rows]) + "\n"
 
 
 def fitness_table(folder: Path) -> str:
-    """The Markdown table of the fitness probes kept in `folder`: one row per milestone and run."""
+    """The Markdown tables of the fitness probes kept in `folder`, one row per milestone and run:
+    what the fitness rewards and where the searches end; then where the achiever's imagined
+    rollouts end and the explorer's intrinsic reward on their states."""
+    probes = fitness_probes(folder)
     head = [
         "run, milestone (checkpoint)",
         "rank correlation of fitness with visits",
@@ -93,32 +117,54 @@ def fitness_table(folder: Path) -> str:
         "searches: visits of the cells they end in (the median cell's); their fitness percentile",
         "achiever's imagined moves through a wall, jumps of a cell (decoded real moves)",
     ]
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    probes = [
-        (int(path.stem.removeprefix("fitness_")), run, json.loads(path.read_text()))
-        for run in campaign_runs(folder)
-        for path in run.glob("fitness_*.json")
-    ]
-    for m, run, p in sorted(probes, key=lambda x: (x[0], "-peg-" not in x[1].name)):
+    rows = []
+    for label, p in probes:
         never = p["unvisited_fitness_percentile"]
         low, high = p["fitness_range"]
         ends = sorted(p["search_cells_visits"])
         ranks = p["search_cells_fitness_percentile"]
-        cells = [
-            f"{run.name.removeprefix('pointmaze-')}, {m:,} ({p['env_steps']:,})",
-            f"{p['spearman_fitness_visits']:.2f}",
-            f"{p['unvisited_cells']}" + ("" if never is None else f" ({never:.2f})"),
-            f"{p['best_cells'][0]['visits']:,}",
-            f"{p['fitness_r2_quadratic_xy']:.2f}",
-            f"{low:.1f}-{high:.1f} ({p['rollout_std_mean']:.2f})",
-            f"{len(ends)}: {ends[0]:,}-{ends[-1]:,} ({p['median_visits']:,.0f});"
-            f" {min(ranks):.2f}-{max(ranks):.2f}",
-            f"{p['imagined_wall_crossings_per_move']:.1%}, {p['imagined_jumps_per_move']:.1%}"
-            f" ({p['real_decoded_wall_crossings_per_move']:.1%},"
-            f" {p['real_decoded_jumps_per_move']:.1%})",
-        ]
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
+        rows.append(
+            [
+                label,
+                f"{p['spearman_fitness_visits']:.2f}",
+                f"{p['unvisited_cells']}" + ("" if never is None else f" ({never:.2f})"),
+                f"{p['best_cells'][0]['visits']:,}",
+                f"{p['fitness_r2_quadratic_xy']:.2f}",
+                f"{low:.1f}-{high:.1f} ({p['rollout_std_mean']:.2f})",
+                f"{len(ends)}: {ends[0]:,}-{ends[-1]:,} ({p['median_visits']:,.0f});"
+                f" {min(ranks):.2f}-{max(ranks):.2f}",
+                f"{p['imagined_wall_crossings_per_move']:.1%}, {p['imagined_jumps_per_move']:.1%}"
+                f" ({p['real_decoded_wall_crossings_per_move']:.1%},"
+                f" {p['real_decoded_jumps_per_move']:.1%})",
+            ]
+        )
+    imagination = [
+        "run, milestone (checkpoint)",
+        "rollouts to visited goals: ending in the goal's cell",
+        "rollouts to never-visited goals: ending in the goal's cell, in any never-visited cell",
+        "imagined states in never-visited cells (how many)",
+        "intrinsic reward of imagined states: in visited cells, in never-visited ones (ratio)",
+    ]
+    imagined = []
+    for label, p in probes:
+        end, new_end = p["imagined_end_in_goal_cell"], p["imagined_end_in_unvisited_cell"]
+        reward = p["intrinsic_reward_of_imagined_states"]
+        new_states = p["imagined_states_in_unvisited_cells"]
+        seen, unseen = reward["visited_cells"], reward["unvisited_cells"]
+        imagined.append(
+            [
+                label,
+                f"{end['visited_goals']:.0%}",
+                "-"
+                if end["unvisited_goals"] is None
+                else f"{end['unvisited_goals']:.0%}, {new_end['unvisited_goals']:.0%}",
+                f"{new_states['count'] / new_states['of']:.1%} ({new_states['count']:,})",
+                f"{seen:.4f}, -"
+                if unseen is None
+                else f"{seen:.4f}, {unseen:.4f} ({unseen / seen:.2f})",
+            ]
+        )
+    return markdown(head, rows) + "\n" + markdown(imagination, imagined)
 
 
 def main() -> None:

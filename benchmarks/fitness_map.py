@@ -21,11 +21,19 @@ of the decoded posterior of real episodes (the decoder's own error; real moves n
 Moves of a cell or more along an axis are not checked for walls but counted apart as jumps, so
 the share through a wall is a lower bound.
 
+Whether the imagination gets there: the share of the rollouts to each goal whose last decoded
+state lies in the goal's cell, and the share that ends in any never-visited cell, averaged over
+the goals the run has visited and apart over those it never has. PEG can only score a
+never-visited goal by its explorer value there when the achiever imagines reaching it. And
+whether the explorer's intrinsic reward (the ensemble's disagreement) is higher there: its mean
+over the imagined states whose decoded cell the run has visited, and over those it never has.
+
 The printed JSON gives the rank correlation of fitness with visits over the reachable cells,
 the mean percentile of the never-visited cells' fitness, the share of the fitness a smooth
 quadratic in the goal's (x, y) explains (high: the fitness follows coordinates, not the maze),
 the best cells with their visits and maze distance from the start, the visits and fitness
-percentile of the cells the searches ended in, the wall and jump shares, and every cell's
+percentile of the cells the searches ended in, the wall and jump shares, the imagined ends, and
+every cell's
 values. Reads the directories only.
 """
 
@@ -132,6 +140,15 @@ def smooth_share(cells: np.ndarray, values: np.ndarray) -> float:
     return float(1 - (values - basis @ coef).var() / values.var())
 
 
+def imagined_ends(share: np.ndarray, visits: np.ndarray) -> dict[str, float | None]:
+    """The mean over goal cells of a per-goal share of imagined rollouts, apart for the goals
+    the run has visited and those it never has (None when there are none)."""
+    return {
+        group: round(float(share[mask].mean()), 3) if mask.any() else None
+        for group, mask in (("visited_goals", visits > 0), ("unvisited_goals", visits == 0))
+    }
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("ckpt_dir", type=Path)
@@ -170,12 +187,17 @@ def main() -> None:
 
     cells = np.argwhere(maze.reachable).astype(np.float32)  # cell (i, j) is centred at (i, j)
     embed = agent.encode_goal(np.stack([env.goal_observation(c) for c in cells]))
-    scores, crossed, jumps = [], np.zeros(len(cells)), 0
+    scores, crossed, jumps, ends, rewards, places = [], np.zeros(len(cells)), 0, [], [], []
     for _ in range(ns.samples):
         states, actions = achiever_rollout(agent, latent, embed, cfg.planner.horizon)
         scores.append(rollout_fitness(agent, states, actions, cfg.planner.last_returns))
-        through, jumped = wall_crossings(env.core, maze, decoded_positions(agent, states))
+        positions = decoded_positions(agent, states)
+        through, jumped = wall_crossings(env.core, maze, positions)
         crossed, jumps = crossed + through.sum(0), jumps + int(jumped.sum())
+        ends.append(maze.cell_of(positions[-1]))
+        with torch.no_grad(), agent.autocast():
+            rewards.append(agent.explorer.reward(states, actions).float().cpu().numpy())
+        places.append(maze.cell_of(positions[:-1]))  # state t's cell, the one rewards[t] is of
     scores = torch.stack(scores)
     fitness, spread = scores.mean(0).cpu().numpy(), scores.std(0).cpu().numpy()
     imagined_moves = ns.samples * cfg.planner.horizon * len(cells)
@@ -198,6 +220,12 @@ def main() -> None:
     env.close()
     ij = cells.astype(int)
     cell_visits = visits[ij[:, 0], ij[:, 1]]
+    ends = np.stack(ends)  # (samples, cells, 2): the cell each imagined rollout ends in
+    end_in_goal = (ends == ij[None]).all(-1).mean(0)
+    end_unvisited = (visits[ends[..., 0], ends[..., 1]] == 0).mean(0)
+    places = np.stack(places)
+    imagined_new = visits[places[..., 0], places[..., 1]] == 0
+    rewards = np.stack(rewards)
     dist = bfs_distances(maze, maze.start_cell)[ij[:, 0], ij[:, 1]]
     best = np.argsort(fitness)[::-1][:5]
     searched = maze.cell_of(means)
@@ -233,6 +261,16 @@ def main() -> None:
         "imagined_jumps_per_move": round(jumps / imagined_moves, 4),
         "real_decoded_wall_crossings_per_move": round(float(real_through.mean()), 4),
         "real_decoded_jumps_per_move": round(float(real_jumped.mean()), 4),
+        "imagined_end_in_goal_cell": imagined_ends(end_in_goal, cell_visits),
+        "imagined_end_in_unvisited_cell": imagined_ends(end_unvisited, cell_visits),
+        "imagined_states_in_unvisited_cells": {
+            "count": int(imagined_new.sum()),
+            "of": int(imagined_new.size),
+        },
+        "intrinsic_reward_of_imagined_states": {
+            group: round(float(rewards[mask].mean()), 4) if mask.any() else None
+            for group, mask in (("visited_cells", ~imagined_new), ("unvisited_cells", imagined_new))
+        },
         "search_means": np.round(means, 2).tolist(),
         "search_cells_visits": [int(visits[c[0], c[1]]) for c in searched],
         "search_cells_fitness_percentile": [
@@ -248,6 +286,7 @@ def main() -> None:
                 "visits",
                 "cells_from_start",
                 "imagined_wall_crossings_per_rollout",
+                "imagined_end_in_goal_cell",
             ],
             "rows": [
                 [
@@ -258,9 +297,17 @@ def main() -> None:
                     int(v),
                     int(d),
                     round(c, 3),
+                    round(float(e), 3),
                 ]
-                for (x, y), f, s, v, d, c in zip(
-                    ij, fitness, spread, cell_visits, dist, crossed / ns.samples, strict=True
+                for (x, y), f, s, v, d, c, e in zip(
+                    ij,
+                    fitness,
+                    spread,
+                    cell_visits,
+                    dist,
+                    crossed / ns.samples,
+                    end_in_goal,
+                    strict=True,
                 )
             ],
         },

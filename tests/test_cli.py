@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 from peg.run.logger import read_metrics
 
@@ -173,6 +174,17 @@ def test_fitness_map_scores_every_cell_and_counts_the_replay(trained_run, tmp_pa
     assert report["search_cells_fitness_percentile"] == [  # a cell apart at most: rows are rounded
         pytest.approx(np.mean([f < fitness[c] for f in fitness.values()]), abs=0.011) for c in ends
     ]
+    ends = report["imagined_end_in_goal_cell"]  # per goal in the last column, and by group
+    for group, seen in (("visited_goals", True), ("unvisited_goals", False)):
+        shares = [r[-1] for r in rows if (r[4] > 0) == seen]
+        assert ends[group] == (pytest.approx(np.mean(shares), abs=1e-3) if shares else None)
+    assert all(0 <= r[-1] <= 1 for r in rows)
+    states = report["imagined_states_in_unvisited_cells"]
+    horizon = yaml.safe_load((logdir / "config.yaml").read_text())["planner"]["horizon"]
+    assert states["of"] == 2 * horizon * 100 and 0 <= states["count"] <= states["of"]
+    assert (report["intrinsic_reward_of_imagined_states"]["unvisited_cells"] is None) == (
+        states["count"] == 0
+    )
     assert (tmp_path / "map.png").stat().st_size > 0
 
     bare = tmp_path / "milestone"  # a kept milestone: config and checkpoints, no replay
