@@ -144,12 +144,16 @@ def fitness_table(folder: Path) -> str:
         "rollouts to never-visited goals: ending in the goal's cell, in any never-visited cell",
         "imagined states in never-visited cells (how many)",
         "intrinsic reward of imagined states: in visited cells, in never-visited ones (ratio)",
+        "intrinsic reward of real states: rank correlation with their cell's visits;"
+        " least- over most-visited quarter",
     ]
     imagined = []
     for label, p in probes:
         end, new_end = p["imagined_end_in_goal_cell"], p["imagined_end_in_unvisited_cell"]
         reward = p["intrinsic_reward_of_imagined_states"]
         new_states = p["imagined_states_in_unvisited_cells"]
+        real = p["intrinsic_reward_of_real_states"]
+        least, most = real["by_visits_quarter"][0], real["by_visits_quarter"][-1]
         seen, unseen = reward["visited_cells"], reward["unvisited_cells"]
         imagined.append(
             [
@@ -162,6 +166,7 @@ def fitness_table(folder: Path) -> str:
                 f"{seen:.4f}, -"
                 if unseen is None
                 else f"{seen:.4f}, {unseen:.4f} ({unseen / seen:.2f})",
+                f"{real['spearman_with_cell_visits']:.2f}; {least['reward'] / most['reward']:.2f}",
             ]
         )
     return markdown(head, rows) + "\n" + markdown(imagination, imagined)

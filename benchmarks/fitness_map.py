@@ -26,7 +26,10 @@ state lies in the goal's cell, and the share that ends in any never-visited cell
 the goals the run has visited and apart over those it never has. PEG can only score a
 never-visited goal by its explorer value there when the achiever imagines reaching it. And
 whether the explorer's intrinsic reward (the ensemble's disagreement) is higher there: its mean
-over the imagined states whose decoded cell the run has visited, and over those it never has.
+over the imagined states whose decoded cell the run has visited, and over those it never has;
+and on real states (64 sequences of the replay), its rank correlation with how often the run
+visited their cell, and its mean in each quarter of those states by that count (a novelty
+reward falls with visits).
 
 The printed JSON gives the rank correlation of fitness with visits over the reachable cells,
 the mean percentile of the never-visited cells' fitness, the share of the fitness a smooth
@@ -117,13 +120,47 @@ def wall_crossings(
 
 
 def real_sequences(
-    episodes: Iterable[dict[str, np.ndarray]], cfg: Config, agent: Agent, seed: int
-) -> State:
-    """Posterior states (T, B) of a 16 x 50 sample of `episodes`, time first."""
-    sample = episodes_sample(episodes, cfg.replay_capacity, seed)
+    episodes: Iterable[dict[str, np.ndarray]], cfg: Config, agent: Agent, seed: int, batch: int = 16
+) -> tuple[State, dict[str, np.ndarray]]:
+    """Posterior states (T, B) of a `batch` x 50 sample of `episodes`, time first, and the
+    sample (B, T)."""
+    sample = episodes_sample(episodes, cfg.replay_capacity, seed, batch)
     with torch.no_grad(), agent.autocast():
         _, post, _ = agent.wm.loss(to_batch(sample, agent.wm.spec.kind, agent.device))
-    return post.map(lambda x: x.transpose(0, 1))
+    return post.map(lambda x: x.transpose(0, 1)), sample
+
+
+REWARD_SEQUENCES = 64
+"""Real 50-step sequences whose intrinsic reward is read against their cells' visits."""
+
+
+def real_rewards(
+    agent: Agent, post: State, sample: dict[str, np.ndarray], maze: MazeLayout, visits: np.ndarray
+) -> dict[str, object]:
+    """The explorer's intrinsic reward on real posterior states `post` (T, B) of `sample`, each
+    state's own as in imagination (the disagreement at the state and the action that led into
+    it, the replay's action there), against how often the run visited the state's cell: their
+    rank correlation and the mean reward in each quarter of the states by that count."""
+    into = torch.as_tensor(sample["action"], device=agent.device).transpose(0, 1)
+    with torch.no_grad(), agent.autocast():
+        reward = agent.explorer.disagreement.reward(
+            post.stoch, post.deter, into.to(post.deter.dtype)
+        )
+    reward = reward.float().cpu().numpy().ravel()
+    cells = maze.cell_of(sample["state"][..., :2].swapaxes(0, 1)).reshape(-1, 2)
+    count = visits[cells[:, 0], cells[:, 1]]
+    quarters = np.array_split(np.argsort(count, kind="stable"), 4)
+    return {
+        "states": int(reward.size),
+        "spearman_with_cell_visits": round(float(spearmanr(reward, count).statistic), 3),
+        "by_visits_quarter": [
+            {
+                "visits": [int(count[q].min()), int(count[q].max())],
+                "reward": round(float(reward[q].mean()), 4),
+            }
+            for q in quarters
+        ],
+    }
 
 
 def percentiles(values: np.ndarray, of: np.ndarray) -> np.ndarray:
@@ -215,7 +252,10 @@ def main() -> None:
     means = np.asarray(means)
 
     visits = visits_per_cell(episodes, maze)
-    real = real_sequences(episodes, cfg, agent, ns.seed)
+    real, _ = real_sequences(episodes, cfg, agent, ns.seed)
+    real_reward = real_rewards(
+        agent, *real_sequences(episodes, cfg, agent, ns.seed + 1, REWARD_SEQUENCES), maze, visits
+    )
     real_through, real_jumped = wall_crossings(env.core, maze, decoded_positions(agent, real))
     env.close()
     ij = cells.astype(int)
@@ -271,6 +311,7 @@ def main() -> None:
             group: round(float(rewards[mask].mean()), 4) if mask.any() else None
             for group, mask in (("visited_cells", ~imagined_new), ("unvisited_cells", imagined_new))
         },
+        "intrinsic_reward_of_real_states": real_reward,
         "search_means": np.round(means, 2).tolist(),
         "search_cells_visits": [int(visits[c[0], c[1]]) for c in searched],
         "search_cells_fitness_percentile": [

@@ -185,6 +185,13 @@ def test_fitness_map_scores_every_cell_and_counts_the_replay(trained_run, tmp_pa
     assert (report["intrinsic_reward_of_imagined_states"]["unvisited_cells"] is None) == (
         states["count"] == 0
     )
+    real = report["intrinsic_reward_of_real_states"]  # quarters of 64 x 50 states by visits
+    assert real["states"] == 64 * 50 and len(real["by_visits_quarter"]) == 4
+    bounds = [q["visits"] for q in real["by_visits_quarter"]]
+    assert all(lo <= hi for lo, hi in bounds) and [b[0] for b in bounds] == sorted(
+        b[0] for b in bounds
+    )
+    assert all(q["reward"] > 0 for q in real["by_visits_quarter"])
     assert (tmp_path / "map.png").stat().st_size > 0
 
     bare = tmp_path / "milestone"  # a kept milestone: config and checkpoints, no replay
