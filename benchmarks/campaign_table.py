@@ -146,6 +146,8 @@ def fitness_table(folder: Path) -> str:
         "intrinsic reward of imagined states: in visited cells, in never-visited ones (ratio)",
         "intrinsic reward of real states: rank correlation with their cell's visits;"
         " least- over most-visited quarter",
+        "feature distance to the nearest real state: imagined states in visited cells,"
+        " in never-visited ones; real states",
     ]
     imagined = []
     for label, p in probes:
@@ -154,6 +156,8 @@ def fitness_table(folder: Path) -> str:
         new_states = p["imagined_states_in_unvisited_cells"]
         real = p["intrinsic_reward_of_real_states"]
         least, most = real["by_visits_quarter"][0], real["by_visits_quarter"][-1]
+        near = p["feature_distance_to_real_states"]
+        far = near["imagined_in_unvisited_cells"]
         seen, unseen = reward["visited_cells"], reward["unvisited_cells"]
         imagined.append(
             [
@@ -167,6 +171,9 @@ def fitness_table(folder: Path) -> str:
                 if unseen is None
                 else f"{seen:.4f}, {unseen:.4f} ({unseen / seen:.2f})",
                 f"{real['spearman_with_cell_visits']:.2f}; {least['reward'] / most['reward']:.2f}",
+                f"{near['imagined_in_visited_cells']:.2f}, "
+                + ("-" if far is None else f"{far:.2f}")
+                + f"; {near['real_states']:.2f}",
             ]
         )
     return markdown(head, rows) + "\n" + markdown(imagination, imagined)

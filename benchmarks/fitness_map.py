@@ -29,15 +29,17 @@ whether the explorer's intrinsic reward (the ensemble's disagreement) is higher 
 over the imagined states whose decoded cell the run has visited, and over those it never has;
 and on real states (64 sequences of the replay), its rank correlation with how often the run
 visited their cell, and its mean in each quarter of those states by that count (a novelty
-reward falls with visits).
+reward falls with visits). Whether the imagined states are new to the model at all: the mean
+distance of their features (the ensemble's input but the action) to the nearest of those real
+states', for imagined states in visited and in never-visited cells, and of the posterior
+states of 16 other real sequences (the scale of a familiar state).
 
 The printed JSON gives the rank correlation of fitness with visits over the reachable cells,
 the mean percentile of the never-visited cells' fitness, the share of the fitness a smooth
 quadratic in the goal's (x, y) explains (high: the fitness follows coordinates, not the maze),
 the best cells with their visits and maze distance from the start, the visits and fitness
-percentile of the cells the searches ended in, the wall and jump shares, the imagined ends, and
-every cell's
-values. Reads the directories only.
+percentile of the cells the searches ended in, the wall and jump shares, the imagined ends,
+the intrinsic rewards and feature distances, and every cell's values. Reads the directories only.
 """
 
 from __future__ import annotations
@@ -128,6 +130,14 @@ def real_sequences(
     with torch.no_grad(), agent.autocast():
         _, post, _ = agent.wm.loss(to_batch(sample, agent.wm.spec.kind, agent.device))
     return post.map(lambda x: x.transpose(0, 1)), sample
+
+
+def nearest_distances(queries: torch.Tensor, reference: torch.Tensor) -> np.ndarray:
+    """The Euclidean distance (Q,) from each of `queries` (Q, F) to its nearest row of
+    `reference` (R, F)."""
+    return torch.cat(
+        [torch.cdist(part, reference).min(1).values for part in queries.split(4096)]
+    ).numpy()
 
 
 REWARD_SEQUENCES = 64
@@ -224,7 +234,15 @@ def main() -> None:
 
     cells = np.argwhere(maze.reachable).astype(np.float32)  # cell (i, j) is centred at (i, j)
     embed = agent.encode_goal(np.stack([env.goal_observation(c) for c in cells]))
-    scores, crossed, jumps, ends, rewards, places = [], np.zeros(len(cells)), 0, [], [], []
+    scores, crossed, jumps, ends, rewards, places, feats = (
+        [],
+        np.zeros(len(cells)),
+        0,
+        [],
+        [],
+        [],
+        [],
+    )
     for _ in range(ns.samples):
         states, actions = achiever_rollout(agent, latent, embed, cfg.planner.horizon)
         scores.append(rollout_fitness(agent, states, actions, cfg.planner.last_returns))
@@ -235,6 +253,7 @@ def main() -> None:
         with torch.no_grad(), agent.autocast():
             rewards.append(agent.explorer.reward(states, actions).float().cpu().numpy())
         places.append(maze.cell_of(positions[:-1]))  # state t's cell, the one rewards[t] is of
+        feats.append(states.feat()[:-1].float())
     scores = torch.stack(scores)
     fitness, spread = scores.mean(0).cpu().numpy(), scores.std(0).cpu().numpy()
     imagined_moves = ns.samples * cfg.planner.horizon * len(cells)
@@ -253,9 +272,11 @@ def main() -> None:
 
     visits = visits_per_cell(episodes, maze)
     real, _ = real_sequences(episodes, cfg, agent, ns.seed)
-    real_reward = real_rewards(
-        agent, *real_sequences(episodes, cfg, agent, ns.seed + 1, REWARD_SEQUENCES), maze, visits
-    )
+    reward_post, reward_sample = real_sequences(episodes, cfg, agent, ns.seed + 1, REWARD_SEQUENCES)
+    real_reward = real_rewards(agent, reward_post, reward_sample, maze, visits)
+    reference = reward_post.feat().float().flatten(0, 1)
+    imagined_near = nearest_distances(torch.stack(feats).flatten(0, 2), reference)
+    real_near = nearest_distances(real.feat().float().flatten(0, 1), reference)
     real_through, real_jumped = wall_crossings(env.core, maze, decoded_positions(agent, real))
     env.close()
     ij = cells.astype(int)
@@ -266,6 +287,7 @@ def main() -> None:
     places = np.stack(places)
     imagined_new = visits[places[..., 0], places[..., 1]] == 0
     rewards = np.stack(rewards)
+    imagined_near = imagined_near.reshape(imagined_new.shape)
     dist = bfs_distances(maze, maze.start_cell)[ij[:, 0], ij[:, 1]]
     best = np.argsort(fitness)[::-1][:5]
     searched = maze.cell_of(means)
@@ -312,6 +334,13 @@ def main() -> None:
             for group, mask in (("visited_cells", ~imagined_new), ("unvisited_cells", imagined_new))
         },
         "intrinsic_reward_of_real_states": real_reward,
+        "feature_distance_to_real_states": {
+            "imagined_in_visited_cells": round(float(imagined_near[~imagined_new].mean()), 3),
+            "imagined_in_unvisited_cells": (
+                round(float(imagined_near[imagined_new].mean()), 3) if imagined_new.any() else None
+            ),
+            "real_states": round(float(real_near.mean()), 3),
+        },
         "search_means": np.round(means, 2).tolist(),
         "search_cells_visits": [int(visits[c[0], c[1]]) for c in searched],
         "search_cells_fitness_percentile": [

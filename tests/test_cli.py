@@ -192,6 +192,9 @@ def test_fitness_map_scores_every_cell_and_counts_the_replay(trained_run, tmp_pa
         b[0] for b in bounds
     )
     assert all(q["reward"] > 0 for q in real["by_visits_quarter"])
+    near = report["feature_distance_to_real_states"]
+    assert near["imagined_in_visited_cells"] > 0 and near["real_states"] >= 0
+    assert (near["imagined_in_unvisited_cells"] is None) == (states["count"] == 0)
     assert (tmp_path / "map.png").stat().st_size > 0
 
     bare = tmp_path / "milestone"  # a kept milestone: config and checkpoints, no replay
