@@ -47,6 +47,7 @@ from __future__ import annotations
 import argparse
 import json
 from collections.abc import Iterable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
 
 import matplotlib
@@ -58,8 +59,15 @@ import torch
 from scipy.stats import spearmanr
 
 from peg.agent import Agent
+from peg.behavior.explorer import Disagreement
 from peg.config import Config
-from peg.envs.pointmaze import MazeLayout, PointMazeCore, bfs_distances, load_layout
+from peg.envs.pointmaze import (
+    MazeLayout,
+    PointMazeCore,
+    PointMazeEnv,
+    bfs_distances,
+    load_layout,
+)
 from peg.goals.base import PickContext
 from peg.goals.fitness import achiever_rollout, rollout_fitness
 from peg.goals.registry import make_picker
@@ -145,17 +153,19 @@ REWARD_SEQUENCES = 64
 
 
 def real_rewards(
-    agent: Agent, post: State, sample: dict[str, np.ndarray], maze: MazeLayout, visits: np.ndarray
+    ensemble: Disagreement,
+    post: State,
+    sample: dict[str, np.ndarray],
+    maze: MazeLayout,
+    visits: np.ndarray,
 ) -> dict[str, object]:
-    """The explorer's intrinsic reward on real posterior states `post` (T, B) of `sample`, each
+    """An ensemble's intrinsic reward on real posterior states `post` (T, B) of `sample`, each
     state's own as in imagination (the disagreement at the state and the action that led into
     it, the replay's action there), against how often the run visited the state's cell: their
     rank correlation and the mean reward in each quarter of the states by that count."""
-    into = torch.as_tensor(sample["action"], device=agent.device).transpose(0, 1)
-    with torch.no_grad(), agent.autocast():
-        reward = agent.explorer.disagreement.reward(
-            post.stoch, post.deter, into.to(post.deter.dtype)
-        )
+    into = torch.as_tensor(sample["action"], device=post.deter.device).transpose(0, 1)
+    with torch.no_grad():
+        reward = ensemble.reward(post.stoch, post.deter, into.to(post.deter.dtype))
     reward = reward.float().cpu().numpy().ravel()
     cells = maze.cell_of(sample["state"][..., :2].swapaxes(0, 1)).reshape(-1, 2)
     count = visits[cells[:, 0], cells[:, 1]]
@@ -185,6 +195,84 @@ def smooth_share(cells: np.ndarray, values: np.ndarray) -> float:
     basis = np.stack([np.ones_like(x), x, y, x * x, y * y, x * y], 1)
     coef, *_ = np.linalg.lstsq(basis, values, rcond=None)
     return float(1 - (values - basis @ coef).var() / values.var())
+
+
+@dataclass
+class Probe:
+    """A checkpoint's agent at the start of a Point Maze episode, with the run's replay."""
+
+    cfg: Config
+    agent: Agent
+    steps: int
+    """The checkpoint's env steps."""
+    episodes: list[dict[str, np.ndarray]]
+    """The run's training episodes up to the checkpoint."""
+    visits: np.ndarray
+    """(width, height) states of those episodes in each cell."""
+    maze: MazeLayout
+    env: PointMazeEnv
+    info: dict
+    latent: State
+    """The posterior of the episode's first observation, batch 1."""
+    cells: np.ndarray
+    """(N, 2) the reachable cells, float32: cell (i, j) is centred at (i, j)."""
+    embed: torch.Tensor
+    """(N, E) the goal embeddings of their centres."""
+
+
+def load_probe(ckpt_dir: Path, replay: Path, seed: int) -> Probe:
+    """The latest checkpoint of `ckpt_dir` and the episodes of run `replay` up to it, the env
+    reset with `seed` (which also seeds torch). ValueError, naming the directory, when `replay`
+    has no episodes up to the checkpoint."""
+    cfg, agent, state = load_run(ckpt_dir)
+    torch.manual_seed(seed)
+    steps = int(state["counters"]["env_steps"])
+    episodes = list(episodes_up_to(replay, steps))
+    if not episodes:
+        raise ValueError(
+            f"{str(replay)!r} has no episode files up to the checkpoint's {steps} env steps; "
+            "give the run itself with --replay RUN_DIR"
+        )
+    maze = load_layout(cfg.pointmaze.layout)
+    env = make_run_env(cfg)
+    obs, info = env.reset(seed=seed)
+    latent = agent.observe(agent.initial(1), obs[env.obs_key][None], np.ones(1, bool))
+    cells = np.argwhere(maze.reachable).astype(np.float32)
+    embed = agent.encode_goal(np.stack([env.goal_observation(c) for c in cells]))
+    visits = visits_per_cell(episodes, maze)
+    return Probe(cfg, agent, steps, episodes, visits, maze, env, info, latent, cells, embed)
+
+
+def imagine(probe: Probe, samples: int) -> list[tuple[State, torch.Tensor, np.ndarray]]:
+    """`samples` achiever rollouts (`achiever_rollout`, the picker's horizon) to every cell of
+    `probe`: states (H+1, N), actions (H, N, A) and the decoded positions (H+1, N, 2) each."""
+    rollouts = []
+    for _ in range(samples):
+        states, actions = achiever_rollout(
+            probe.agent, probe.latent, probe.embed, probe.cfg.planner.horizon
+        )
+        rollouts.append((states, actions, decoded_positions(probe.agent, states)))
+    return rollouts
+
+
+def imagined_in_unvisited(
+    probe: Probe, rollouts: list[tuple[State, torch.Tensor, np.ndarray]]
+) -> np.ndarray:
+    """Bool (samples, H, N): whether imagined state t (0..H-1, the ones with a reward) lies, as
+    the decoder reads it, in a cell the run never visited."""
+    places = probe.maze.cell_of(np.stack([positions[:-1] for _, _, positions in rollouts]))
+    return probe.visits[places[..., 0], places[..., 1]] == 0
+
+
+def split_mean(
+    values: np.ndarray, new: np.ndarray, digits: int, prefix: str = ""
+) -> dict[str, float | None]:
+    """The mean of `values` where `new` is False and where it is True (None when nowhere), as
+    `PREFIXvisited_cells` and `PREFIXunvisited_cells`."""
+    return {
+        f"{prefix}{group}": round(float(values[mask].mean()), digits) if mask.any() else None
+        for group, mask in (("visited_cells", ~new), ("unvisited_cells", new))
+    }
 
 
 def imagined_ends(share: np.ndarray, visits: np.ndarray) -> dict[str, float | None]:
@@ -217,43 +305,27 @@ def main() -> None:
         parser.error(
             f"--samples {ns.samples} --searches {ns.searches}: need samples >= 2, searches >= 1"
         )
-    cfg, agent, state = load_run(ns.ckpt_dir)
-    torch.manual_seed(ns.seed)
-    steps = int(state["counters"]["env_steps"])
-    replay_run = ns.replay or ns.ckpt_dir
-    episodes = list(episodes_up_to(replay_run, steps))
-    if not episodes:
-        parser.error(
-            f"{str(replay_run)!r} has no episode files up to the checkpoint's {steps} env steps; "
-            "give the run itself with --replay RUN_DIR"
-        )
-    maze = load_layout(cfg.pointmaze.layout)
-    env = make_run_env(cfg)
-    obs, info = env.reset(seed=ns.seed)
-    latent = agent.observe(agent.initial(1), obs[env.obs_key][None], np.ones(1, bool))
-
-    cells = np.argwhere(maze.reachable).astype(np.float32)  # cell (i, j) is centred at (i, j)
-    embed = agent.encode_goal(np.stack([env.goal_observation(c) for c in cells]))
-    scores, crossed, jumps, ends, rewards, places, feats = (
-        [],
-        np.zeros(len(cells)),
-        0,
-        [],
-        [],
-        [],
-        [],
+    try:
+        probe = load_probe(ns.ckpt_dir, ns.replay or ns.ckpt_dir, ns.seed)
+    except ValueError as e:
+        parser.error(str(e))
+    cfg, agent, steps, maze, env, cells = (
+        probe.cfg,
+        probe.agent,
+        probe.steps,
+        probe.maze,
+        probe.env,
+        probe.cells,
     )
-    for _ in range(ns.samples):
-        states, actions = achiever_rollout(agent, latent, embed, cfg.planner.horizon)
+    rollouts = imagine(probe, ns.samples)
+    scores, crossed, jumps, ends, rewards = [], np.zeros(len(cells)), 0, [], []
+    for states, actions, positions in rollouts:
         scores.append(rollout_fitness(agent, states, actions, cfg.planner.last_returns))
-        positions = decoded_positions(agent, states)
         through, jumped = wall_crossings(env.core, maze, positions)
         crossed, jumps = crossed + through.sum(0), jumps + int(jumped.sum())
         ends.append(maze.cell_of(positions[-1]))
         with torch.no_grad(), agent.autocast():
             rewards.append(agent.explorer.reward(states, actions).float().cpu().numpy())
-        places.append(maze.cell_of(positions[:-1]))  # state t's cell, the one rewards[t] is of
-        feats.append(states.feat()[:-1].float())
     scores = torch.stack(scores)
     fitness, spread = scores.mean(0).cpu().numpy(), scores.std(0).cpu().numpy()
     imagined_moves = ns.samples * cfg.planner.horizon * len(cells)
@@ -263,19 +335,24 @@ def main() -> None:
         cfg.planner.init_mean, cfg.planner.init_std = tuple(mean), std
     picker = make_picker("peg", cfg, env)
     rng = np.random.default_rng(ns.seed)
-    ctx = PickContext(agent, env, None, latent, info["state"], rng)  # type: ignore[arg-type]
+    ctx = PickContext(agent, env, None, probe.latent, probe.info["state"], rng)  # type: ignore[arg-type]
     means = []
     for _ in range(ns.searches):
         picker.search(ctx)
         means.append(picker.mean.copy())
     means = np.asarray(means)
 
-    visits = visits_per_cell(episodes, maze)
-    real, _ = real_sequences(episodes, cfg, agent, ns.seed)
-    reward_post, reward_sample = real_sequences(episodes, cfg, agent, ns.seed + 1, REWARD_SEQUENCES)
-    real_reward = real_rewards(agent, reward_post, reward_sample, maze, visits)
+    visits = probe.visits
+    real, _ = real_sequences(probe.episodes, cfg, agent, ns.seed)
+    reward_post, reward_sample = real_sequences(
+        probe.episodes, cfg, agent, ns.seed + 1, REWARD_SEQUENCES
+    )
+    real_reward = real_rewards(
+        agent.explorer.disagreement, reward_post, reward_sample, maze, visits
+    )
     reference = reward_post.feat().float().flatten(0, 1)
-    imagined_near = nearest_distances(torch.stack(feats).flatten(0, 2), reference)
+    feats = torch.stack([states.feat()[:-1].float() for states, _, _ in rollouts])
+    imagined_near = nearest_distances(feats.flatten(0, 2), reference)
     real_near = nearest_distances(real.feat().float().flatten(0, 1), reference)
     real_through, real_jumped = wall_crossings(env.core, maze, decoded_positions(agent, real))
     env.close()
@@ -284,8 +361,7 @@ def main() -> None:
     ends = np.stack(ends)  # (samples, cells, 2): the cell each imagined rollout ends in
     end_in_goal = (ends == ij[None]).all(-1).mean(0)
     end_unvisited = (visits[ends[..., 0], ends[..., 1]] == 0).mean(0)
-    places = np.stack(places)
-    imagined_new = visits[places[..., 0], places[..., 1]] == 0
+    imagined_new = imagined_in_unvisited(probe, rollouts)
     rewards = np.stack(rewards)
     imagined_near = imagined_near.reshape(imagined_new.shape)
     dist = bfs_distances(maze, maze.start_cell)[ij[:, 0], ij[:, 1]]
@@ -329,16 +405,10 @@ def main() -> None:
             "count": int(imagined_new.sum()),
             "of": int(imagined_new.size),
         },
-        "intrinsic_reward_of_imagined_states": {
-            group: round(float(rewards[mask].mean()), 4) if mask.any() else None
-            for group, mask in (("visited_cells", ~imagined_new), ("unvisited_cells", imagined_new))
-        },
+        "intrinsic_reward_of_imagined_states": split_mean(rewards, imagined_new, 4),
         "intrinsic_reward_of_real_states": real_reward,
         "feature_distance_to_real_states": {
-            "imagined_in_visited_cells": round(float(imagined_near[~imagined_new].mean()), 3),
-            "imagined_in_unvisited_cells": (
-                round(float(imagined_near[imagined_new].mean()), 3) if imagined_new.any() else None
-            ),
+            **split_mean(imagined_near, imagined_new, 3, "imagined_in_"),
             "real_states": round(float(real_near.mean()), 3),
         },
         "search_means": np.round(means, 2).tolist(),

@@ -34,6 +34,16 @@ class Disagreement(nn.Module):
         parts = [part.reshape(shape.numel(), -1) for part in inputs]
         return _HeadStd.apply(self.heads, self.CHUNK_ELEMENTS, *parts).reshape(shape)
 
+    def rollout_reward(self, states: State, actions: torch.Tensor) -> torch.Tensor:
+        """Rewards (H, N) of states 0..H-1 of an imagined rollout (states (H+1, N), actions
+        (H, N, A), actions[t] taken at state t), each state's own (`ActorCritic.actor_objective`):
+        the disagreement at (feat[t], the action that led into t), zeros into the start, as the
+        original's reward of step t."""
+        into = torch.cat([torch.zeros_like(actions[:1]), actions[:-1]], 0)
+        # The parts, not feat()[:-1]: the backward pass then slices each part's gradient
+        # instead of making a (H+1, N, feat) one.
+        return self.reward(states.stoch[:-1], states.deter[:-1], into)
+
     # Elements of one chunk's activations, (K, rows, units) per layer and (K, rows, stoch)
     # predictions: 4M (16 MiB in float32).
     CHUNK_ELEMENTS = 2**22
@@ -102,14 +112,9 @@ class Explorer(nn.Module):
         self.disagreement = Disagreement(wm.feat_size, action_dim, wm.cfg.stoch, cfg)
 
     def reward(self, states: State, actions: torch.Tensor) -> torch.Tensor:
-        """Rewards (H, N) of states 0..H-1 of an imagined rollout (states (H+1, N), actions
-        (H, N, A), actions[t] taken at state t), each state's own (`ActorCritic.actor_objective`):
-        the disagreement at (feat[t], the action that led into t), zeros into the start, as the
-        original's reward of step t."""
-        into = torch.cat([torch.zeros_like(actions[:1]), actions[:-1]], 0)
-        # The parts, not feat()[:-1]: the backward pass then slices each part's gradient
-        # instead of making a (H+1, N, feat) one.
-        return self.disagreement.reward(states.stoch[:-1], states.deter[:-1], into)
+        """Rewards (H, N) of states 0..H-1 of an imagined rollout: `Disagreement.rollout_reward`
+        of its ensemble."""
+        return self.disagreement.rollout_reward(states, actions)
 
     def objective(self, wm: WorldModel, start: State) -> Imagined:
         """The imagined rollout from `start`, its rewards and the actor's loss (one graph under

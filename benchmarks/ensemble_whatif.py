@@ -1,0 +1,134 @@
+"""Would another disagreement ensemble mark the imagined never-visited cells? A what-if on a
+kept checkpoint of a Point Maze run.
+
+    python benchmarks/ensemble_whatif.py CKPT_DIR --replay RUN_DIR [--ensembles 5x3x128 10x4x400]
+        [--updates 2000] [--report-every 500] [--samples 16] [--seed 0]
+
+The checkpoint's world model and achiever stay frozen. Fresh ensembles of each `--ensembles`
+size (heads x layers x units) learn, as the run's own did (`Disagreement.update`, its learning
+rate and batch of 16 x 50), from the posterior of 512 real 50-step sequences of the run's
+replay up to the checkpoint, for `--updates` steps. Every `--report-every` steps, and for the
+run's own ensemble as it was trained, one JSON line: the mean reward over the achiever's imagined
+states (`--samples` rollouts to every cell, as `fitness_map.py`) whose decoded cell the run
+visited and over those it never did, with their ratio; the rank correlation of the reward with
+the visits of the cell on 64 other real sequences and the ratio of its least- to most-visited
+quarter; and the mean training loss since the last line. An ensemble that marks novelty gives
+the imagined never-visited states more reward (ratio above 1) and rare real states more than
+frequent ones. Reads the directories only.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+import torch
+from fitness_map import (
+    REWARD_SEQUENCES,
+    imagine,
+    imagined_in_unvisited,
+    load_probe,
+    real_rewards,
+    real_sequences,
+    split_mean,
+)
+
+from peg.behavior.explorer import Disagreement
+from peg.report.reproduction import git_commit
+
+POOL_SEQUENCES = 512
+"""Real 50-step sequences the fresh ensembles learn from."""
+
+
+def ensemble_size(text: str) -> tuple[int, int, int]:
+    """(heads, layers, units) from 'KxLxU'; argparse's error for anything else."""
+    if not (match := re.fullmatch(r"(\d+)x(\d+)x(\d+)", text)) or 0 in map(int, match.groups()):
+        raise argparse.ArgumentTypeError(f"{text!r}: give HEADSxLAYERSxUNITS, e.g. 10x4x400")
+    heads, layers, units = map(int, match.groups())
+    return heads, layers, units
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("ckpt_dir", type=Path)
+    parser.add_argument("--replay", type=Path, required=True, help="the run whose replay to use")
+    parser.add_argument(
+        "--ensembles", type=ensemble_size, nargs="+", default=[(5, 3, 128), (10, 4, 400)]
+    )
+    parser.add_argument("--updates", type=int, default=2000)
+    parser.add_argument("--report-every", type=int, default=500)
+    parser.add_argument("--samples", type=int, default=16, help="rollouts per cell")
+    parser.add_argument("--seed", type=int, default=0)
+    ns = parser.parse_args()
+    if ns.updates < 1 or not 1 <= ns.report_every <= ns.updates or ns.samples < 1:
+        parser.error(
+            f"--updates {ns.updates} --report-every {ns.report_every} --samples {ns.samples}: "
+            "need 1 <= report-every <= updates and samples >= 1"
+        )
+    try:
+        probe = load_probe(ns.ckpt_dir, ns.replay, ns.seed)
+    except ValueError as e:
+        parser.error(str(e))
+    agent, cfg = probe.agent, probe.cfg
+    rollouts = imagine(probe, ns.samples)
+    new = imagined_in_unvisited(probe, rollouts)
+    held_out, held_out_sample = real_sequences(
+        probe.episodes, cfg, agent, ns.seed + 1, REWARD_SEQUENCES
+    )
+    pool, pool_sample = real_sequences(probe.episodes, cfg, agent, ns.seed + 2, POOL_SEQUENCES)
+    pool = pool.map(lambda x: x.transpose(0, 1))  # (B, T), as the replay's batches
+    pool_action = torch.as_tensor(pool_sample["action"], device=agent.device)
+    commit = git_commit(Path(__file__).parent, ("src", "benchmarks"))
+
+    def report(ensemble: Disagreement, name: str, updates: int, loss: float | None) -> None:
+        with torch.no_grad(), agent.autocast():
+            reward = np.stack(
+                [ensemble.rollout_reward(s, a).float().cpu().numpy() for s, a, _ in rollouts]
+            )
+        imagined = split_mean(reward, new, 5)
+        seen, unseen = imagined["visited_cells"], imagined["unvisited_cells"]
+        with agent.autocast():
+            real = real_rewards(ensemble, held_out, held_out_sample, probe.maze, probe.visits)
+        quarters = real["by_visits_quarter"]
+        line = {
+            "ckpt_dir": str(ns.ckpt_dir),
+            "env_steps": probe.steps,
+            "ensemble": name,
+            "updates": updates,
+            "train_loss": loss,
+            "imagined_reward": imagined,
+            "imagined_unvisited_over_visited": None if unseen is None else round(unseen / seen, 3),
+            "imagined_states_in_unvisited_cells": int(new.sum()),
+            "real_spearman_with_cell_visits": real["spearman_with_cell_visits"],
+            "real_least_over_most_visited_quarter": round(
+                quarters[0]["reward"] / quarters[-1]["reward"], 3
+            ),
+            "commit": commit,
+        }
+        print(json.dumps(line), flush=True)
+
+    b = cfg.behavior
+    report(agent.explorer.disagreement, f"the run's ({b.ensemble}x{b.layers}x{b.units})", 0, None)
+    rng = np.random.default_rng(ns.seed)
+    for heads, layers, units in ns.ensembles:
+        torch.manual_seed(ns.seed)
+        size = dataclasses.replace(cfg.behavior, ensemble=heads, layers=layers, units=units)
+        ensemble = Disagreement(agent.wm.feat_size, pool_action.shape[-1], cfg.model.stoch, size)
+        ensemble.to(agent.device)
+        losses = []
+        for step in range(1, ns.updates + 1):
+            pick = torch.as_tensor(rng.choice(POOL_SEQUENCES, cfg.batch, replace=False))
+            with agent.autocast():
+                out = ensemble.update(pool.map(lambda x, i=pick: x[i]), pool_action[pick])
+            losses.append(float(out["ensemble/loss"]))
+            if step % ns.report_every == 0 or step == ns.updates:
+                report(ensemble, f"fresh {heads}x{layers}x{units}", step, float(np.mean(losses)))
+                losses = []
+
+
+if __name__ == "__main__":
+    main()
