@@ -1,14 +1,16 @@
 """Would another disagreement ensemble mark the imagined never-visited cells? A what-if on a
 kept checkpoint of a Point Maze run.
 
-    python benchmarks/ensemble_whatif.py CKPT_DIR --replay RUN_DIR [--ensembles 5x3x128 10x4x400]
-        [--updates 2000] [--report-every 500] [--samples 16] [--seed 0]
+    python benchmarks/ensemble_whatif.py CKPT_DIR --replay RUN_DIR
+        [--ensembles own 5x3x128 10x4x400] [--updates 2000] [--report-every 500] [--samples 16]
+        [--seed 0]
 
-The checkpoint's world model and achiever stay frozen. Fresh ensembles of each `--ensembles`
-size (heads x layers x units) learn, as the run's own did (`Disagreement.update`, its learning
-rate and batch of 16 x 50), from the posterior of 512 real 50-step sequences of the run's
-replay up to the checkpoint, for `--updates` steps. Every `--report-every` steps, and for the
-run's own ensemble as it was trained, one JSON line: the mean reward over the achiever's imagined
+The checkpoint's world model and achiever stay frozen. Each `--ensembles` entry, a fresh
+ensemble of that size (heads x layers x units) or `own` (a copy of the run's ensemble and its
+optimizer from the checkpoint), learns as the run's did (`Disagreement.update`, its learning
+rate and batch of 16 x 50) from the posterior of 512 real 50-step sequences of the run's replay
+up to the checkpoint, for `--updates` steps, each from the same batches. Before its first step
+and every `--report-every` steps, one JSON line: the mean reward over the achiever's imagined
 states (`--samples` rollouts to every cell, as `fitness_map.py`) whose decoded cell the run
 visited and over those it never did, with their ratio; the rank correlation of the reward with
 the visits of the cell on 64 other real sequences and the ratio of its least- to most-visited
@@ -20,6 +22,7 @@ frequent ones. Reads the directories only.
 from __future__ import annotations
 
 import argparse
+import copy
 import dataclasses
 import json
 import re
@@ -44,10 +47,18 @@ POOL_SEQUENCES = 512
 """Real 50-step sequences the fresh ensembles learn from."""
 
 
-def ensemble_size(text: str) -> tuple[int, int, int]:
-    """(heads, layers, units) from 'KxLxU'; argparse's error for anything else."""
+OWN = "own"
+"""The `--ensembles` entry for the run's own ensemble, trained on from its checkpoint."""
+
+
+def ensemble_size(text: str) -> tuple[int, int, int] | str:
+    """(heads, layers, units) from 'KxLxU', or `OWN`; argparse's error for anything else."""
+    if text == OWN:
+        return OWN
     if not (match := re.fullmatch(r"(\d+)x(\d+)x(\d+)", text)) or 0 in map(int, match.groups()):
-        raise argparse.ArgumentTypeError(f"{text!r}: give HEADSxLAYERSxUNITS, e.g. 10x4x400")
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: give {OWN} or HEADSxLAYERSxUNITS, e.g. 10x4x400"
+        )
     heads, layers, units = map(int, match.groups())
     return heads, layers, units
 
@@ -57,7 +68,7 @@ def main() -> None:
     parser.add_argument("ckpt_dir", type=Path)
     parser.add_argument("--replay", type=Path, required=True, help="the run whose replay to use")
     parser.add_argument(
-        "--ensembles", type=ensemble_size, nargs="+", default=[(5, 3, 128), (10, 4, 400)]
+        "--ensembles", type=ensemble_size, nargs="+", default=[OWN, (5, 3, 128), (10, 4, 400)]
     )
     parser.add_argument("--updates", type=int, default=2000)
     parser.add_argument("--report-every", type=int, default=500)
@@ -112,13 +123,20 @@ def main() -> None:
         print(json.dumps(line), flush=True)
 
     b = cfg.behavior
-    report(agent.explorer.disagreement, f"the run's ({b.ensemble}x{b.layers}x{b.units})", 0, None)
-    rng = np.random.default_rng(ns.seed)
-    for heads, layers, units in ns.ensembles:
+    for arm in ns.ensembles:
+        rng = np.random.default_rng(ns.seed)  # every arm learns from the same batches
         torch.manual_seed(ns.seed)
-        size = dataclasses.replace(cfg.behavior, ensemble=heads, layers=layers, units=units)
-        ensemble = Disagreement(agent.wm.feat_size, pool_action.shape[-1], cfg.model.stoch, size)
-        ensemble.to(agent.device)
+        if arm == OWN:
+            name = f"the run's ({b.ensemble}x{b.layers}x{b.units})"
+            ensemble = copy.deepcopy(agent.explorer.disagreement)  # its optimizer's state too
+        else:
+            heads, layers, units = arm
+            name = f"fresh {heads}x{layers}x{units}"
+            size = dataclasses.replace(b, ensemble=heads, layers=layers, units=units)
+            ensemble = Disagreement(
+                agent.wm.feat_size, pool_action.shape[-1], cfg.model.stoch, size
+            ).to(agent.device)
+        report(ensemble, name, 0, None)
         losses = []
         for step in range(1, ns.updates + 1):
             pick = torch.as_tensor(rng.choice(POOL_SEQUENCES, cfg.batch, replace=False))
@@ -126,7 +144,7 @@ def main() -> None:
                 out = ensemble.update(pool.map(lambda x, i=pick: x[i]), pool_action[pick])
             losses.append(float(out["ensemble/loss"]))
             if step % ns.report_every == 0 or step == ns.updates:
-                report(ensemble, f"fresh {heads}x{layers}x{units}", step, float(np.mean(losses)))
+                report(ensemble, name, step, float(np.mean(losses)))
                 losses = []
 
 

@@ -211,6 +211,58 @@ def test_fitness_map_scores_every_cell_and_counts_the_replay(trained_run, tmp_pa
     assert "Traceback" not in refused.stderr
 
 
+ENSEMBLE_WHATIF = FITNESS_MAP.with_name("ensemble_whatif.py")
+
+
+@pytest.mark.slow
+def test_ensemble_whatif_scores_as_the_probe_does(trained_run, tmp_path):
+    """benchmarks/ensemble_whatif.py on a real run: the run's own ensemble gets the fitness
+    probe's rewards on the same imagined states (same seed); it and a fresh ensemble report
+    before and at each interval of their training; a malformed size is refused in one line."""
+    logdir, *_ = trained_run
+    common = [str(logdir), "--samples", "2"]
+    probe = subprocess.run(
+        [
+            sys.executable,
+            str(FITNESS_MAP),
+            *common,
+            "--searches",
+            "1",
+            "--out",
+            str(tmp_path / "m.png"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert probe.returncode == 0, probe.stderr
+    whatif = [sys.executable, str(ENSEMBLE_WHATIF), *common, "--replay", str(logdir)]
+    out = subprocess.run(
+        [*whatif, "--ensembles", "own", "2x2x16", "--updates", "4", "--report-every", "2"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert out.returncode == 0, out.stderr
+    lines = [json.loads(line) for line in out.stdout.splitlines()]
+    assert [(x["ensemble"], x["updates"]) for x in lines] == [
+        (name, step) for name in ("the run's (3x2x32)", "fresh 2x2x16") for step in (0, 2, 4)
+    ]
+    expected = json.loads(probe.stdout)["intrinsic_reward_of_imagined_states"]
+    own = lines[0]["imagined_reward"]
+    for group, value in expected.items():
+        assert own[group] == (None if value is None else pytest.approx(value, abs=1e-4))
+    assert all((x["train_loss"] is None) == (x["updates"] == 0) for x in lines)
+    assert all(x["train_loss"] > 0 for x in lines if x["updates"])
+    assert lines[2]["imagined_reward"] != own  # the copy of the run's ensemble learned
+
+    refused = subprocess.run(
+        [*whatif, "--ensembles", "2x0x16"], capture_output=True, text=True, timeout=600
+    )
+    assert refused.returncode == 2 and "'2x0x16'" in refused.stderr.strip().splitlines()[-1]
+    assert "Traceback" not in refused.stderr
+
+
 def test_fitness_map_measures_have_known_answers():
     """A quadratic in (x, y) is all smooth, a checkerboard (cells split by walls) almost not; a
     move through a wall counts, along either axis, unless it ends within a quarter cell of it."""
