@@ -2,21 +2,21 @@
 kept checkpoint of a Point Maze run.
 
     python benchmarks/ensemble_whatif.py CKPT_DIR --replay RUN_DIR
-        [--ensembles own 5x3x128 10x4x400] [--updates 2000] [--report-every 500] [--samples 16]
-        [--seed 0]
+        [--ensembles own 5x3x128 10x4x400] [--updates 2000] [--report-every 500] [--pool 4096]
+        [--samples 16] [--seed 0]
 
 The checkpoint's world model and achiever stay frozen. Each `--ensembles` entry, a fresh
 ensemble of that size (heads x layers x units) or `own` (a copy of the run's ensemble and its
 optimizer from the checkpoint), learns as the run's did (`Disagreement.update`, its learning
-rate and batch of 16 x 50) from the posterior of 512 real 50-step sequences of the run's replay
-up to the checkpoint, for `--updates` steps, each from the same batches. Before its first step
-and every `--report-every` steps, one JSON line: the mean reward over the achiever's imagined
-states (`--samples` rollouts to every cell, as `fitness_map.py`) whose decoded cell the run
-visited and over those it never did, with their ratio; the rank correlation of the reward with
-the visits of the cell on 64 other real sequences and the ratio of its least- to most-visited
-quarter; and the mean training loss since the last line. An ensemble that marks novelty gives
-the imagined never-visited states more reward (ratio above 1) and rare real states more than
-frequent ones. Reads the directories only.
+rate and batch of 16 x 50) from the posterior of `--pool` real 50-step sequences of the run's
+replay up to the checkpoint, for `--updates` steps, each from the same batches. Before its
+first step and every `--report-every` steps, one JSON line: the mean reward over the achiever's
+imagined states (`--samples` rollouts to every cell, as `fitness_map.py`) whose decoded cell
+the run visited and over those it never did, with their ratio; the rank correlation of the
+reward with the visits of the cell on 64 other real sequences and the ratio of its least- to
+most-visited quarter; and the mean training loss since the last line. An ensemble that marks
+novelty gives the imagined never-visited states more reward (ratio above 1) and rare real
+states more than frequent ones. Reads the directories only.
 """
 
 from __future__ import annotations
@@ -43,10 +43,6 @@ from fitness_map import (
 from peg.behavior.explorer import Disagreement
 from peg.report.reproduction import git_commit
 
-POOL_SEQUENCES = 512
-"""Real 50-step sequences the fresh ensembles learn from."""
-
-
 OWN = "own"
 """The `--ensembles` entry for the run's own ensemble, trained on from its checkpoint."""
 
@@ -72,6 +68,9 @@ def main() -> None:
     )
     parser.add_argument("--updates", type=int, default=2000)
     parser.add_argument("--report-every", type=int, default=500)
+    parser.add_argument(
+        "--pool", type=int, default=4096, help="real 50-step sequences the ensembles learn from"
+    )
     parser.add_argument("--samples", type=int, default=16, help="rollouts per cell")
     parser.add_argument("--seed", type=int, default=0)
     ns = parser.parse_args()
@@ -85,12 +84,14 @@ def main() -> None:
     except ValueError as e:
         parser.error(str(e))
     agent, cfg = probe.agent, probe.cfg
+    if ns.pool < cfg.batch:
+        parser.error(f"--pool {ns.pool}: need at least the run's batch, {cfg.batch} sequences")
     rollouts = imagine(probe, ns.samples)
     new = imagined_in_unvisited(probe, rollouts)
     held_out, held_out_sample = real_sequences(
         probe.episodes, cfg, agent, ns.seed + 1, REWARD_SEQUENCES
     )
-    pool, pool_sample = real_sequences(probe.episodes, cfg, agent, ns.seed + 2, POOL_SEQUENCES)
+    pool, pool_sample = real_sequences(probe.episodes, cfg, agent, ns.seed + 2, ns.pool)
     pool = pool.map(lambda x: x.transpose(0, 1))  # (B, T), as the replay's batches
     pool_action = torch.as_tensor(pool_sample["action"], device=agent.device)
     commit = git_commit(Path(__file__).parent, ("src", "benchmarks"))
@@ -139,7 +140,7 @@ def main() -> None:
         report(ensemble, name, 0, None)
         losses = []
         for step in range(1, ns.updates + 1):
-            pick = torch.as_tensor(rng.choice(POOL_SEQUENCES, cfg.batch, replace=False))
+            pick = torch.as_tensor(rng.choice(ns.pool, cfg.batch, replace=False))
             with agent.autocast():
                 out = ensemble.update(pool.map(lambda x, i=pick: x[i]), pool_action[pick])
             losses.append(float(out["ensemble/loss"]))

@@ -133,11 +133,21 @@ def real_sequences(
     episodes: Iterable[dict[str, np.ndarray]], cfg: Config, agent: Agent, seed: int, batch: int = 16
 ) -> tuple[State, dict[str, np.ndarray]]:
     """Posterior states (T, B) of a `batch` x 50 sample of `episodes`, time first, and the
-    sample (B, T)."""
+    sample (B, T). The posterior is computed `POSTERIOR_CHUNK` sequences at a time; the states
+    of a larger batch keep only `stoch` and `deter`."""
     sample = episodes_sample(episodes, cfg.replay_capacity, seed, batch)
+    parts = []
     with torch.no_grad(), agent.autocast():
-        _, post, _ = agent.wm.loss(to_batch(sample, agent.wm.spec.kind, agent.device))
-    return post.map(lambda x: x.transpose(0, 1)), sample
+        for start in range(0, batch, POSTERIOR_CHUNK):
+            rows = {k: v[start : start + POSTERIOR_CHUNK] for k, v in sample.items()}
+            parts.append(agent.wm.loss(to_batch(rows, agent.wm.spec.kind, agent.device))[1])
+    if len(parts) > 1:
+        parts = [State(*(torch.cat([getattr(p, k) for p in parts]) for k in ("stoch", "deter")))]
+    return parts[0].map(lambda x: x.transpose(0, 1)), sample
+
+
+POSTERIOR_CHUNK = 512
+"""Sequences per world-model pass in `real_sequences`."""
 
 
 def nearest_distances(queries: torch.Tensor, reference: torch.Tensor) -> np.ndarray:
