@@ -263,7 +263,7 @@ def test_ensemble_whatif_scores_as_the_probe_does(trained_run, tmp_path):
     assert "Traceback" not in refused.stderr
 
 
-def test_fitness_map_measures_have_known_answers():
+def test_fitness_map_measures_have_known_answers(monkeypatch):
     """A quadratic in (x, y) is all smooth, a checkerboard (cells split by walls) almost not; a
     move through a wall counts, along either axis, unless it ends within a quarter cell of it."""
     import importlib.util
@@ -272,6 +272,7 @@ def test_fitness_map_measures_have_known_answers():
 
     spec = importlib.util.spec_from_file_location("fitness_map", FITNESS_MAP)
     probe = importlib.util.module_from_spec(spec)
+    monkeypatch.setitem(sys.modules, "fitness_map", probe)  # its dataclass looks it up there
     spec.loader.exec_module(probe)
     cells = np.argwhere(np.ones((10, 10), bool)).astype(float)
     x, y = cells.T
