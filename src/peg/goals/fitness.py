@@ -29,7 +29,7 @@ def rollout_fitness(
 ) -> torch.Tensor:
     """Fitness (N,) of imagined rollouts (states (H+1, N), actions (H, N, A)): the sum of the
     lambda-returns R_0..R_{H-1} of the explorer's intrinsic reward along them, each state's own
-    (the explorer's training convention, `Explorer.reward`, i.e. `Disagreement.rollout_reward`), bootstrapped with the explorer's
+    (the explorer's training convention, `Explorer.reward`), bootstrapped with the explorer's
     slow critic (only the last `last_returns` of them when > 0): the original's
     `planner_intr_reward` summed over time."""
     cfg = agent.cfg.behavior
