@@ -13,10 +13,11 @@ replay up to the checkpoint, for `--updates` steps, each from the same batches. 
 first step and every `--report-every` steps, one JSON line: the mean reward over the achiever's
 imagined states (`--samples` rollouts to every cell, as `fitness_map.py`) whose decoded cell
 the run visited and over those it never did, with their ratio; the rank correlation of the
-reward with the visits of the cell on 64 other real sequences and the ratio of its least- to
-most-visited quarter; and the mean training loss since the last line. An ensemble that marks
-novelty gives the imagined never-visited states more reward (ratio above 1) and rare real
-states more than frequent ones. Reads the directories only.
+reward with the visits of the cell on 64 real sequences of the same replay (not held out: most
+of their episodes are also in the pool) and the ratio of its least- to most-visited quarter;
+and the mean training loss since the last line. An ensemble that marks novelty gives the
+imagined never-visited states more reward (ratio above 1) and rare real states more than
+frequent ones. Reads the directories only.
 """
 
 from __future__ import annotations

@@ -153,9 +153,11 @@ POSTERIOR_CHUNK = 512
 def nearest_distances(queries: torch.Tensor, reference: torch.Tensor) -> np.ndarray:
     """The Euclidean distance (Q,) from each of `queries` (Q, F) to its nearest row of
     `reference` (R, F)."""
-    return torch.cat(
-        [torch.cdist(part, reference).min(1).values for part in queries.split(4096)]
-    ).numpy()
+    return (
+        torch.cat([torch.cdist(part, reference).min(1).values for part in queries.split(4096)])
+        .cpu()
+        .numpy()
+    )
 
 
 REWARD_SEQUENCES = 64

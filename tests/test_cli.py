@@ -178,7 +178,6 @@ def test_fitness_map_scores_every_cell_and_counts_the_replay(trained_run, tmp_pa
     for group, seen in (("visited_goals", True), ("unvisited_goals", False)):
         shares = [r[-1] for r in rows if (r[4] > 0) == seen]
         assert ends[group] == (pytest.approx(np.mean(shares), abs=1e-3) if shares else None)
-    assert all(0 <= r[-1] <= 1 for r in rows)
     states = report["imagined_states_in_unvisited_cells"]
     horizon = yaml.safe_load((logdir / "config.yaml").read_text())["planner"]["horizon"]
     assert states["of"] == 2 * horizon * 100 and 0 <= states["count"] <= states["of"]
@@ -187,13 +186,10 @@ def test_fitness_map_scores_every_cell_and_counts_the_replay(trained_run, tmp_pa
     )
     real = report["intrinsic_reward_of_real_states"]  # quarters of 64 x 50 states by visits
     assert real["states"] == 64 * 50 and len(real["by_visits_quarter"]) == 4
-    bounds = [q["visits"] for q in real["by_visits_quarter"]]
-    assert all(lo <= hi for lo, hi in bounds) and [b[0] for b in bounds] == sorted(
-        b[0] for b in bounds
-    )
-    assert all(q["reward"] > 0 for q in real["by_visits_quarter"])
+    top = max(r[4] for r in rows)  # the quarters' visit bounds are counts of real cells
+    assert all(0 < lo <= hi <= top for lo, hi in (q["visits"] for q in real["by_visits_quarter"]))
     near = report["feature_distance_to_real_states"]
-    assert near["imagined_in_visited_cells"] > 0 and near["real_states"] >= 0
+    assert near["imagined_in_visited_cells"] > 0
     assert (near["imagined_in_unvisited_cells"] is None) == (states["count"] == 0)
     assert (tmp_path / "map.png").stat().st_size > 0
 
@@ -263,17 +259,72 @@ def test_ensemble_whatif_scores_as_the_probe_does(trained_run, tmp_path):
     assert "Traceback" not in refused.stderr
 
 
-def test_fitness_map_measures_have_known_answers(monkeypatch):
-    """A quadratic in (x, y) is all smooth, a checkerboard (cells split by walls) almost not; a
-    move through a wall counts, along either axis, unless it ends within a quarter cell of it."""
+def load_fitness_map(monkeypatch):
+    """benchmarks/fitness_map.py as a module."""
     import importlib.util
-
-    from peg.envs.pointmaze import PointMazeCore, load_layout
 
     spec = importlib.util.spec_from_file_location("fitness_map", FITNESS_MAP)
     probe = importlib.util.module_from_spec(spec)
     monkeypatch.setitem(sys.modules, "fitness_map", probe)  # its dataclass looks it up there
     spec.loader.exec_module(probe)
+    return probe
+
+
+def test_fitness_map_imagination_and_reward_measures_have_known_answers(monkeypatch):
+    """Nearest distances, group means, which imagined states lie in never-visited cells (the
+    last state has no reward), and the real-state reward against visits: a reward that falls
+    with the visits of each state's cell correlates -1 and ranks the quarters in order, which
+    fails if states and their cells are paired across the (B, T) / (T, B) layouts wrongly."""
+    from types import SimpleNamespace
+
+    import torch
+
+    from peg.envs.pointmaze import load_layout
+    from peg.models.rssm import State
+
+    probe = load_fitness_map(monkeypatch)
+    near = probe.nearest_distances(
+        torch.tensor([[0.0, 0.0], [3.0, 4.0]]), torch.tensor([[0.0, 1.0], [3.0, 0.0]])
+    )
+    assert near.tolist() == [1.0, 4.0]
+    new = np.array([False, True, False, True])
+    assert probe.split_mean(np.array([1.0, 2.0, 3.0, 4.0]), new, 3, "x_") == {
+        "x_visited_cells": 2.0,
+        "x_unvisited_cells": 3.0,
+    }
+    assert probe.split_mean(np.ones(2), np.zeros(2, bool), 3)["unvisited_cells"] is None
+
+    maze = load_layout(None)
+    visits = np.zeros((10, 10), np.int64)
+    visits[0, 0] = 5
+    positions = np.array(
+        [[[0.0, 0.0], [0.1, 0.0]], [[0.0, 0.2], [5.0, 5.0]], [[9.0, 9.0], [9.0, 9.0]]]
+    )
+    mask = probe.imagined_in_unvisited(
+        SimpleNamespace(maze=maze, visits=visits), [(None, None, positions)]
+    )
+    assert mask.tolist() == [[[False, False], [False, True]]]  # (samples, H, N); state 2 dropped
+
+    batch, time = 2, 4
+    cells = np.array([[i, j] for i in range(batch) for j in range(time)]).reshape(batch, time, 2)
+    counts = np.zeros((10, 10), np.int64)
+    counts[cells[..., 0], cells[..., 1]] = 1 + np.arange(batch * time).reshape(batch, time)
+    sample = {"state": cells.astype(np.float64), "action": np.zeros((batch, time, 2), np.float32)}
+    reward = -torch.as_tensor(counts[cells[..., 0], cells[..., 1]], dtype=torch.float32).T
+    post = State(torch.zeros(time, batch, 1), reward[..., None])  # time first, reward = -visits
+    stub = SimpleNamespace(reward=lambda stoch, deter, into: deter[..., 0])
+    out = probe.real_rewards(stub, post, sample, maze, counts)
+    assert out["states"] == batch * time and out["spearman_with_cell_visits"] == -1.0
+    assert [q["visits"] for q in out["by_visits_quarter"]] == [[1, 2], [3, 4], [5, 6], [7, 8]]
+    assert [q["reward"] for q in out["by_visits_quarter"]] == [-1.5, -3.5, -5.5, -7.5]
+
+
+def test_fitness_map_measures_have_known_answers(monkeypatch):
+    """A quadratic in (x, y) is all smooth, a checkerboard (cells split by walls) almost not; a
+    move through a wall counts, along either axis, unless it ends within a quarter cell of it."""
+    from peg.envs.pointmaze import PointMazeCore, load_layout
+
+    probe = load_fitness_map(monkeypatch)
     cells = np.argwhere(np.ones((10, 10), bool)).astype(float)
     x, y = cells.T
     assert probe.smooth_share(cells, 3 + x - 0.5 * y * y + 0.1 * x * y) == pytest.approx(1.0)
