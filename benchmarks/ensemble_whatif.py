@@ -35,6 +35,7 @@ from fitness_map import (
     REWARD_SEQUENCES,
     imagine,
     imagined_in_unvisited,
+    imagined_rewards,
     load_probe,
     real_rewards,
     real_sequences,
@@ -98,11 +99,8 @@ def main() -> None:
     commit = git_commit(Path(__file__).parent, ("src", "benchmarks"))
 
     def report(ensemble: Disagreement, name: str, updates: int, loss: float | None) -> None:
-        with torch.no_grad(), agent.autocast():
-            reward = np.stack(
-                [ensemble.rollout_reward(s, a).float().cpu().numpy() for s, a, _ in rollouts]
-            )
-        imagined = split_mean(reward, new, 5)
+        with agent.autocast():
+            imagined = split_mean(imagined_rewards(ensemble, rollouts), new, 5)
         seen, unseen = imagined["visited_cells"], imagined["unvisited_cells"]
         with agent.autocast():
             real = real_rewards(ensemble, held_out, held_out_sample, probe.maze, probe.visits)

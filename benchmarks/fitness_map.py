@@ -276,24 +276,33 @@ def imagined_in_unvisited(
     return probe.visits[places[..., 0], places[..., 1]] == 0
 
 
+def imagined_rewards(
+    ensemble: Disagreement, rollouts: list[tuple[State, torch.Tensor, np.ndarray]]
+) -> np.ndarray:
+    """An ensemble's rewards (samples, H, N) of the imagined states 0..H-1 of `rollouts`
+    (`Disagreement.rollout_reward`), in the order of `imagined_in_unvisited`'s mask."""
+    with torch.no_grad():
+        return np.stack(
+            [ensemble.rollout_reward(s, a).float().cpu().numpy() for s, a, _ in rollouts]
+        )
+
+
 def split_mean(
-    values: np.ndarray, new: np.ndarray, digits: int, prefix: str = ""
+    values: np.ndarray,
+    new: np.ndarray,
+    digits: int,
+    names: tuple[str, str] = ("visited_cells", "unvisited_cells"),
 ) -> dict[str, float | None]:
-    """The mean of `values` where `new` is False and where it is True (None when nowhere), as
-    `PREFIXvisited_cells` and `PREFIXunvisited_cells`."""
+    """The mean of `values` where `new` is False and where it is True (None when nowhere),
+    under `names`."""
     return {
-        f"{prefix}{group}": round(float(values[mask].mean()), digits) if mask.any() else None
-        for group, mask in (("visited_cells", ~new), ("unvisited_cells", new))
+        name: round(float(values[mask].mean()), digits) if mask.any() else None
+        for name, mask in zip(names, (~new, new), strict=True)
     }
 
 
-def imagined_ends(share: np.ndarray, visits: np.ndarray) -> dict[str, float | None]:
-    """The mean over goal cells of a per-goal share of imagined rollouts, apart for the goals
-    the run has visited and those it never has (None when there are none)."""
-    return {
-        group: round(float(share[mask].mean()), 3) if mask.any() else None
-        for group, mask in (("visited_goals", visits > 0), ("unvisited_goals", visits == 0))
-    }
+GOAL_GROUPS = ("visited_goals", "unvisited_goals")
+"""`split_mean`'s names for per-goal values, by whether the run visited the goal's cell."""
 
 
 def main() -> None:
@@ -330,14 +339,12 @@ def main() -> None:
         probe.cells,
     )
     rollouts = imagine(probe, ns.samples)
-    scores, crossed, jumps, ends, rewards = [], np.zeros(len(cells)), 0, [], []
+    scores, crossed, jumps, ends = [], np.zeros(len(cells)), 0, []
     for states, actions, positions in rollouts:
         scores.append(rollout_fitness(agent, states, actions, cfg.planner.last_returns))
         through, jumped = wall_crossings(env.core, maze, positions)
         crossed, jumps = crossed + through.sum(0), jumps + int(jumped.sum())
         ends.append(maze.cell_of(positions[-1]))
-        with torch.no_grad(), agent.autocast():
-            rewards.append(agent.explorer.reward(states, actions).float().cpu().numpy())
     scores = torch.stack(scores)
     fitness, spread = scores.mean(0).cpu().numpy(), scores.std(0).cpu().numpy()
     imagined_moves = ns.samples * cfg.planner.horizon * len(cells)
@@ -374,7 +381,8 @@ def main() -> None:
     end_in_goal = (ends == ij[None]).all(-1).mean(0)
     end_unvisited = (visits[ends[..., 0], ends[..., 1]] == 0).mean(0)
     imagined_new = imagined_in_unvisited(probe, rollouts)
-    rewards = np.stack(rewards)
+    with agent.autocast():
+        rewards = imagined_rewards(agent.explorer.disagreement, rollouts)
     imagined_near = imagined_near.reshape(imagined_new.shape)
     dist = bfs_distances(maze, maze.start_cell)[ij[:, 0], ij[:, 1]]
     best = np.argsort(fitness)[::-1][:5]
@@ -411,8 +419,10 @@ def main() -> None:
         "imagined_jumps_per_move": round(jumps / imagined_moves, 4),
         "real_decoded_wall_crossings_per_move": round(float(real_through.mean()), 4),
         "real_decoded_jumps_per_move": round(float(real_jumped.mean()), 4),
-        "imagined_end_in_goal_cell": imagined_ends(end_in_goal, cell_visits),
-        "imagined_end_in_unvisited_cell": imagined_ends(end_unvisited, cell_visits),
+        "imagined_end_in_goal_cell": split_mean(end_in_goal, cell_visits == 0, 3, GOAL_GROUPS),
+        "imagined_end_in_unvisited_cell": split_mean(
+            end_unvisited, cell_visits == 0, 3, GOAL_GROUPS
+        ),
         "imagined_states_in_unvisited_cells": {
             "count": int(imagined_new.sum()),
             "of": int(imagined_new.size),
@@ -420,7 +430,12 @@ def main() -> None:
         "intrinsic_reward_of_imagined_states": split_mean(rewards, imagined_new, 4),
         "intrinsic_reward_of_real_states": real_reward,
         "feature_distance_to_real_states": {
-            **split_mean(imagined_near, imagined_new, 3, "imagined_in_"),
+            **split_mean(
+                imagined_near,
+                imagined_new,
+                3,
+                ("imagined_in_visited_cells", "imagined_in_unvisited_cells"),
+            ),
             "real_states": round(float(real_near.mean()), 3),
         },
         "search_means": np.round(means, 2).tolist(),

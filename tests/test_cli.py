@@ -288,9 +288,9 @@ def test_fitness_map_imagination_and_reward_measures_have_known_answers(monkeypa
     )
     assert near.tolist() == [1.0, 4.0]
     new = np.array([False, True, False, True])
-    assert probe.split_mean(np.array([1.0, 2.0, 3.0, 4.0]), new, 3, "x_") == {
-        "x_visited_cells": 2.0,
-        "x_unvisited_cells": 3.0,
+    assert probe.split_mean(np.array([1.0, 2.0, 3.0, 4.0]), new, 3, ("x_seen", "x_new")) == {
+        "x_seen": 2.0,
+        "x_new": 3.0,
     }
     assert probe.split_mean(np.ones(2), np.zeros(2, bool), 3)["unvisited_cells"] is None
 
