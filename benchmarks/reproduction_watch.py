@@ -27,14 +27,8 @@ from pathlib import Path
 
 from peg.report.index import write_index
 from peg.report.reproduction import append_row, measure_row, read_rows, run_identity
-from peg.run.checkpoint import Checkpointer
+from peg.run.checkpoint import Checkpointer, checkpoint_env_steps
 from peg.run.rundir import lock_holder, write_text_atomic
-
-
-def checkpoint_steps(run: Path) -> int | None:
-    """Env steps of the run's latest checkpoint (None before the first)."""
-    state = Checkpointer(run / "checkpoints").load_latest(map_location="cpu")
-    return None if state is None else int(state["counters"]["env_steps"])
 
 
 def keep_checkpoint(run: Path, into: Path) -> Path | None:
@@ -67,7 +61,7 @@ def has_row(rows: list[dict[str, str]], like: dict[str, str], low: int, high: in
 
 def watch_once(run: Path, ns: argparse.Namespace) -> bool:
     """Evaluate the run's latest checkpoint if it opens a milestone without a row; True if so."""
-    steps = checkpoint_steps(run)
+    steps = checkpoint_env_steps(run)
     if steps is None or steps < ns.every:
         return False
     rows = read_rows(ns.csv) if ns.csv.exists() else []
@@ -78,7 +72,7 @@ def watch_once(run: Path, ns: argparse.Namespace) -> bool:
     copying = keep_checkpoint(run, ns.keep / f"{run.name}-copying")
     if copying is None:
         return False
-    steps = checkpoint_steps(copying)  # the copy: the trainer may have saved a newer one since
+    steps = checkpoint_env_steps(copying)  # the copy: the trainer may have saved a newer one since
     milestone = steps // ns.every * ns.every
     kept = ns.keep / f"{run.name}-{milestone}"
     if kept.exists():

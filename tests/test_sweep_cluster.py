@@ -17,9 +17,8 @@ import pytest
 from ray.cluster_utils import Cluster
 
 from faults.faultkit import check_finished_run, check_run_dir, lost_data
-from peg.run.logger import read_metrics
 from peg.run.rundir import LOCK_NAME
-from peg.sweep import read_attempts
+from peg.sweep import is_finished, read_attempts
 from sweepkit import PEG, SMOKE, peg
 
 pytestmark = pytest.mark.slow
@@ -53,15 +52,6 @@ def _start_sweep(spec: Path, sweep_dir: Path, address: str) -> subprocess.Popen:
         text=True,
         env={**os.environ, "PYTHONWARNINGS": "ignore"},
     )
-
-
-def _evals(logdir: Path) -> list[int]:
-    return [e["step"] for e in read_metrics(logdir / "metrics.jsonl") if "eval/success_mean" in e]
-
-
-def _finished(logdir: Path, steps: int) -> bool:
-    evals = _evals(logdir) if (logdir / "metrics.jsonl").exists() else []
-    return bool(evals) and evals[-1] >= steps
 
 
 def _checkpointed(logdir: Path) -> bool:
@@ -126,10 +116,10 @@ def node_killed(cluster, tmp_path_factory):
                 attempts = read_attempts(sweep_dir / "logs" / f"{t.name}.attempts.jsonl")
                 if attempts:
                     where[t.name] = attempts[-1]["node_id"]
-            done = {where[n] for n in where if _finished(sweep_dir / "trials" / n, steps)}
+            done = {where[n] for n in where if is_finished(sweep_dir / "trials" / n, steps)}
             for name, node_id in where.items():
                 logdir = sweep_dir / "trials" / name
-                if node_id in done and _checkpointed(logdir) and not _finished(logdir, steps):
+                if node_id in done and _checkpointed(logdir) and not is_finished(logdir, steps):
                     return name, node_id
             return None
 
@@ -138,7 +128,7 @@ def node_killed(cluster, tmp_path_factory):
         logdir = sweep_dir / "trials" / name
         _hard_kill_node(cluster, node, _trainer_pid(logdir))
         killed_at = check_run_dir(logdir)
-        assert not _finished(logdir, steps), "the trial finished before its node was killed"
+        assert not is_finished(logdir, steps), "the trial finished before its node was killed"
         out, _ = proc.communicate(timeout=300)
     finally:
         if proc.poll() is None:
@@ -208,7 +198,7 @@ def test_a_killed_driver_is_resumed_by_rerunning_the_same_command(cluster, tmp_p
     try:
         _wait(
             "a finished trial beside a checkpointed one",
-            lambda: _finished(short, 200) and _checkpointed(long) and not _finished(long, 500),
+            lambda: is_finished(short, 200) and _checkpointed(long) and not is_finished(long, 500),
             proc,
         )
         proc.kill()
@@ -223,7 +213,7 @@ def test_a_killed_driver_is_resumed_by_rerunning_the_same_command(cluster, tmp_p
         time.sleep(0.2)
     assert not _alive(pid), "the killed driver's peg train still runs"
     before = check_run_dir(long)
-    assert not _finished(long, 500)
+    assert not is_finished(long, 500)
     rerun = subprocess.run(
         [*PEG, "sweep", str(spec), "--dir", str(sweep_dir), "--address", cluster.address],
         capture_output=True,

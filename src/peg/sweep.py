@@ -62,9 +62,16 @@ def final_eval(logdir: Path) -> dict[str, Any] | None:
 
 
 def is_finished(logdir: Path, steps: int) -> bool:
-    """Whether a run was evaluated at (or after) its last env step."""
+    """Whether a run was evaluated at (or after) its last env step and checkpointed there. A
+    trainer killed between its final evaluation and its final checkpoint is not finished:
+    rerunning resumes it from its newest checkpoint."""
     last = final_eval(logdir)
-    return last is not None and last["step"] >= steps
+    if last is None or last["step"] < steps:
+        return False
+    from peg.run.checkpoint import checkpoint_env_steps  # torch: only once a run has ended
+
+    saved = checkpoint_env_steps(logdir)
+    return saved is not None and saved >= last["step"]
 
 
 # ----------------------------------------------------------------------------- the trial

@@ -91,6 +91,34 @@ def test_sigkill_at_random_moments_loses_nothing(tmp_path):
     TALLY["episodes on disk after the kill test (all checked)"] += len(episode_files(logdir))
 
 
+def test_a_kill_after_the_final_evaluation_before_its_checkpoint_is_not_finished(tmp_path):
+    """SIGKILL while the checkpoint after the final evaluation is being written: `peg sweep` must
+    not count the run finished on its metrics alone, and rerunning the command ends it with the
+    final checkpoint."""
+    from peg.sweep import is_finished
+
+    steps = 300  # debug preset: a checkpoint at 200 env steps, the eval at 300, its checkpoint
+    logdir = tmp_path / "run"
+    args = train_args(logdir, steps)
+    run = Run(args, pause="checkpoint-write:1")
+    writes = 0
+    while True:
+        writes += 1
+        assert run.wait_point("checkpoint-write", writes), "run ended before its final checkpoint"
+        evals = [e for e in read_metrics(logdir / "metrics.jsonl") if "eval/success_mean" in e]
+        if evals and evals[-1]["step"] >= steps:
+            break
+    run.signal(signal.SIGKILL)
+    rc, _, err = run.finish()
+    assert rc == -signal.SIGKILL, err
+    assert not is_finished(logdir, steps), "finished by its metrics, with an older checkpoint"
+    out = peg(*args)
+    assert out.returncode == 0, out.stderr
+    assert is_finished(logdir, steps)
+    check_finished_run(logdir, steps)
+    TALLY["sigkill between the final evaluation and its checkpoint"] += 1
+
+
 def test_sigterm_and_sigint_save_and_resume_exactly(reference_run, tmp_path):
     """Stopped twice by signals at seeded moments, the run ends with the same metrics (but wall
     clock) and the same episodes, bit for bit, as the uninterrupted reference run."""

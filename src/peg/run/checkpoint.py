@@ -93,14 +93,15 @@ class Checkpointer:
             old.unlink()
         return path
 
-    def load_latest(self, map_location: Any = None) -> dict[str, Any] | None:
+    def load_latest(self, map_location: Any = None, mmap: bool = False) -> dict[str, Any] | None:
         """The newest checkpoint that loads; damaged ones are renamed to `*.corrupt`, kept.
+        `mmap`: tensors stay memory-mapped in the file (cheap when only the counters are read).
 
         Temp files are left alone here (a `peg eval` may run beside a training run that is
         writing one); the training run removes stale ones (`remove_stale_temps`)."""
         for path in reversed(self.paths()):
             try:
-                return torch.load(path, map_location=map_location, weights_only=False)
+                return torch.load(path, map_location=map_location, weights_only=False, mmap=mmap)
             except Exception as e:
                 bad = keep_aside(path, ".corrupt")
                 log.warning(
@@ -111,3 +112,9 @@ class Checkpointer:
                     "trying the previous one" if self.paths() else "no other checkpoint is left",
                 )
         return None
+
+
+def checkpoint_env_steps(logdir: Path) -> int | None:
+    """Env steps of a run directory's newest loadable checkpoint (None before the first)."""
+    state = Checkpointer(Path(logdir) / "checkpoints").load_latest(map_location="cpu", mmap=True)
+    return None if state is None else int(state["counters"]["env_steps"])
