@@ -22,11 +22,10 @@ from pathlib import Path
 from preset_study_table import reach_measures
 
 from peg.report.index import replace_block
-from peg.report.reproduction import paper_at, read_rows, run_identity
+from peg.report.reproduction import milestones, paper_at, read_rows, run_identity
 
 COMMAND = "benchmarks/campaign_table.py"
 FITNESS_BLOCK = f"{COMMAND}, PEG fitness"
-EVERY = 50_000
 
 
 def campaign_runs(folder: Path) -> list[Path]:
@@ -50,21 +49,17 @@ def table(folder: Path, csv_rows: list[dict[str, str]]) -> str:
         f"reach (success over every cell): {' / '.join(names)}",
     ]
     rows = []
+    measured = milestones(csv_rows)
     ours = {}
     for run in runs:
         like = run_identity(run)
-        ours[run.name] = [
-            r
-            for r in csv_rows
-            if r["source"] == "peg" and all(r[k] == like[k] for k in ("env", "method", "seed"))
-        ]
-    milestones = sorted({int(r["env_steps"]) // EVERY * EVERY for rs in ours.values() for r in rs})
-    for m in milestones:
+        ours[run.name] = measured.get((like["env"], like["method"], like["seed"]), {})
+    for m in sorted({m for at in ours.values() for m in at}):
         cells = []
         for run in runs:
-            at = [r for r in ours[run.name] if m <= int(r["env_steps"]) < m + EVERY]
+            row = ours[run.name].get(m)
             cells.append(
-                f"{float(at[0]['success_mean']):.2f} ({int(at[0]['env_steps']):,})" if at else "-"
+                f"{float(row['success_mean']):.2f} ({int(row['env_steps']):,})" if row else "-"
             )
         paper = paper_at(csv_rows, "pointmaze", "peg", m)
         cells.append("-" if paper is None else f"{paper:.2f}")

@@ -154,13 +154,38 @@ def test_rows_of_older_revisions_are_not_compared_and_say_what_changed(tmp_path)
     assert "old code (revision 1)" in index.old_code(1)
     for r in range(2, REVISION + 1):  # each change since revision 1, from rundir's one text
         assert f"- revision {r}: {REVISIONS[r]}" in lines
-    short = index.render(results, short=True, prefix="docs/results/")
-    assert "[index](docs/results/README.md)" in short.splitlines()[-1]
 
     for config in (results / "raw").rglob("config.yaml"):  # every run current: no note
         _set_revision(config, REVISION)
     table = index.render(results)
     assert "old code" not in table and "revision 2:" not in table
+
+
+def test_readme_table_is_each_milestone_of_reproduction_csv_beside_the_published_curves(tmp_path):
+    """Known answer: our rows go to the milestone they were measured past (the first there),
+    one column per method and seed, PEG first; the paper's values at the milestone beside them."""
+    rows = [
+        ("pointmaze", "peg", "mean", 50_000, "0.00", "1", "paper"),
+        ("pointmaze", "peg", "mean", 150_000, "0.40", "1", "paper"),
+        ("pointmaze", "mega", "mean", 100_000, "0.10", "1", "paper"),
+        ("pointmaze", "novelty", "0", 52_000, "0.1636", "5", "peg"),
+        ("pointmaze", "peg", "0", 101_400, "0.3273", "5", "peg"),
+        ("pointmaze", "peg", "0", 52_000, "0.0727", "5", "peg"),
+        ("pointmaze", "peg", "0", 60_000, "0.9", "5", "peg"),  # a second row past 5e4: not shown
+        ("pointmaze", "peg", "1", 100_000, "0.5", "2", "peg"),
+    ]
+    with (tmp_path / "reproduction.csv").open("w") as f:
+        f.write(",".join(COLUMNS) + "\n")
+        f.writelines(",".join(map(str, r)) + ",abc1234,cpu\n" for r in rows)
+    tables, note = index.render_readme(tmp_path, prefix="docs/results/").split("\n\n*")
+    assert tables.splitlines() == [
+        "| env | env steps | peg, seed 0 | peg, seed 1 | novelty, seed 0 | published PEG "
+        "| published MEGA |",
+        "|---|---|---|---|---|---|---|",
+        "| `pointmaze` | 50,000 | 0.07 (52,000) | - | 0.16 (52,000) | 0.00 | - |",
+        "| `pointmaze` | 100,000 | 0.33 (101,400) | 0.50 (2 ep., 100,000) | - | 0.20 | 0.10 |",
+    ]
+    assert "[reproduction.csv](docs/results/reproduction.csv)" in note
 
 
 def test_bad_reproduction_tables_and_missing_blocks_are_one_line_errors(tmp_path, capsys):

@@ -32,6 +32,8 @@ COLUMNS = (
 )
 SOURCES = ("peg", "paper")
 Row = dict[str, str]
+MILESTONE = 50_000
+"""Our rows are measured once per this many env steps (the paper's points lie on this grid)."""
 
 
 def read_rows(path: Path) -> list[Row]:
@@ -82,6 +84,18 @@ def paper_at(rows: list[Row], env: str, method: str, step: int) -> float | None:
     if not len(steps) or step > steps[-1] or (step < steps[0] and values[0] != 0):
         return None
     return float(np.interp(step, steps, values))
+
+
+def milestones(
+    rows: list[Row], every: int = MILESTONE
+) -> dict[tuple[str, str, str], dict[int, Row]]:
+    """Our (`peg`) rows by (env, method, seed), then by the multiple M of `every` env steps each
+    was measured past: the first row in [M, M + every) (the checkpoint after the milestone)."""
+    out: dict[tuple[str, str, str], dict[int, Row]] = {}
+    for row in sorted((r for r in rows if r["source"] == "peg"), key=lambda r: int(r["env_steps"])):
+        at = out.setdefault((row["env"], row["method"], row["seed"]), {})
+        at.setdefault(int(row["env_steps"]) // every * every, row)
+    return out
 
 
 def paper_final(rows: list[Row], env: str, method: str) -> tuple[int, float] | None:
