@@ -262,7 +262,7 @@ def render_readme(results: Path, prefix: str = "") -> str:
         f"\n*{PROTOCOL_EPISODES} episodes per goal* (`peg eval`) of the first checkpoint past each "
         "milestone, its env steps in brackets, from "
         f"[reproduction.csv]({prefix}reproduction.csv); the published curves are read off the "
-        "original's figure.\n"
+        "original's figure (linear between its points).\n"
     )
     return "\n".join(out) + note
 
