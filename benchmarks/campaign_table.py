@@ -21,11 +21,15 @@ from pathlib import Path
 
 from preset_study_table import reach_measures
 
+from peg.envs.pointmaze import EVAL_GOALS
 from peg.report.index import replace_block
 from peg.report.reproduction import milestones, paper_at, read_rows, run_identity
 
 COMMAND = "benchmarks/campaign_table.py"
 FITNESS_BLOCK = f"{COMMAND}, PEG fitness"
+DISTANCE_BLOCK = f"{COMMAND}, by distance"
+BAND = 3
+"""Cells of maze distance per column of the distance table."""
 
 
 def campaign_runs(folder: Path) -> list[Path]:
@@ -78,15 +82,20 @@ def table(folder: Path, csv_rows: list[dict[str, str]]) -> str:
     return markdown(head, rows)
 
 
-def fitness_probes(folder: Path) -> list[tuple[str, dict]]:
-    """The fitness probes kept in `folder`, by milestone and PEG first: (row label, probe)."""
+def fitness_probes(folder: Path) -> list[tuple[str, dict, Path]]:
+    """The fitness probes kept in `folder`, by milestone and PEG first: (row label, probe, the
+    milestone's reach measure rings_M.jsonl beside it)."""
     probes = [
         (int(path.stem.removeprefix("fitness_")), run, json.loads(path.read_text()))
         for run in campaign_runs(folder)
         for path in run.glob("fitness_*.json")
     ]
     return [
-        (f"{run.name.removeprefix('pointmaze-')}, {m:,} ({p['env_steps']:,})", p)
+        (
+            f"{run.name.removeprefix('pointmaze-')}, {m:,} ({p['env_steps']:,})",
+            p,
+            run / f"rings_{m}.jsonl",
+        )
         for m, run, p in sorted(probes, key=lambda x: (x[0], "-peg-" not in x[1].name))
     ]
 
@@ -113,7 +122,7 @@ def fitness_table(folder: Path) -> str:
         "achiever's imagined moves through a wall, jumps of a cell (decoded real moves)",
     ]
     rows = []
-    for label, p in probes:
+    for label, p, _ in probes:
         never = p["unvisited_fitness_percentile"]
         low, high = p["fitness_range"]
         ends = sorted(p["search_cells_visits"])
@@ -145,7 +154,7 @@ def fitness_table(folder: Path) -> str:
         " in never-visited ones; real states",
     ]
     imagined = []
-    for label, p in probes:
+    for label, p, _ in probes:
         end, new_end = p["imagined_end_in_goal_cell"], p["imagined_end_in_unvisited_cell"]
         reward = p["intrinsic_reward_of_imagined_states"]
         new_states = p["imagined_states_in_unvisited_cells"]
@@ -174,6 +183,51 @@ def fitness_table(folder: Path) -> str:
     return markdown(head, rows) + "\n" + markdown(imagination, imagined)
 
 
+def per_cell(probe: dict) -> list[dict]:
+    """A fitness probe's per-cell table as one dict per cell."""
+    table = probe["per_cell"]
+    return [dict(zip(table["columns"], row, strict=True)) for row in table["rows"]]
+
+
+def _goals(n: int) -> str:
+    return f"{n} goal" + "s" * (n != 1)
+
+
+def distance_table(folder: Path) -> str:
+    """Success by maze distance from the start, one row per run and kept milestone, in bands of
+    BAND cells: real (the reach measure, rings_M.jsonl: the deterministic achiever's 50-step
+    episode enters the goal's cell, one per cell) and imagined (the fitness probe: the decoded
+    last state of its 25-step rollouts is in the goal's cell, 16 per cell), over every cell of
+    the band. The header counts the evaluation goals in each band."""
+    probes = fitness_probes(folder)
+    cells = per_cell(probes[0][1])
+    distance = {(c["x"], c["y"]): c["cells_from_start"] for c in cells}
+    bands = range(max(distance.values()) // BAND + 1)
+    goals = [distance[(float(x), float(y))] // BAND for x, y in EVAL_GOALS]
+    head = ["run, milestone (checkpoint)"]
+    head += [f"{b * BAND}-{b * BAND + BAND - 1} cells ({_goals(goals.count(b))})" for b in bands]
+    rows = []
+    for label, probe, rings in probes:
+        real: dict[int, list[float]] = {}
+        if rings.exists():
+            for line in rings.read_text().splitlines():
+                ring = json.loads(line)
+                band = real.setdefault(ring["cells_from_start"] // BAND, [0.0, 0.0])
+                band[0] += ring["success_same_cell_mean"] * ring["goals"]
+                band[1] += ring["goals"]
+        imagined: dict[int, list[float]] = {}
+        for c in per_cell(probe):
+            imagined.setdefault(c["cells_from_start"] // BAND, []).append(
+                c["imagined_end_in_goal_cell"]
+            )
+        row = [label]
+        for b in bands:
+            ours = f"{real[b][0] / real[b][1]:.2f}" if b in real else "-"
+            row.append(f"{ours} / {sum(imagined[b]) / len(imagined[b]):.2f}")
+        rows.append(row)
+    return markdown(head, rows)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("dir", type=Path)
@@ -182,6 +236,7 @@ def main() -> None:
     ns = parser.parse_args()
     ns.page.write_text(replace_block(ns.page, table(ns.dir, read_rows(ns.csv)), COMMAND))
     ns.page.write_text(replace_block(ns.page, fitness_table(ns.dir), FITNESS_BLOCK))
+    ns.page.write_text(replace_block(ns.page, distance_table(ns.dir), DISTANCE_BLOCK))
 
 
 if __name__ == "__main__":

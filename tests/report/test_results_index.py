@@ -161,6 +161,47 @@ def test_rows_of_older_revisions_are_not_compared_and_say_what_changed(tmp_path)
     assert "old code" not in table and "revision 2:" not in table
 
 
+def test_distance_table_bands_real_and_imagined_success_by_maze_distance(tmp_path, monkeypatch):
+    """Known answer: every cell's success pooled into bands of 3 cells of maze distance, the
+    rings weighted by their cells, and the evaluation goals counted per band."""
+    import numpy as np
+
+    from peg.envs.pointmaze import EVAL_GOALS, bfs_distances, load_layout
+
+    monkeypatch.syspath_prepend(str(ROOT / "benchmarks"))
+    import campaign_table
+
+    maze = load_layout()
+    dist = bfs_distances(maze, maze.start_cell)
+    run = tmp_path / "pointmaze-peg-s0"
+    run.mkdir()
+    (run / "config.yaml").write_text("env: pointmaze\n")
+    cells = [
+        [float(x), float(y), int(dist[x, y]), float(dist[x, y] == 1)] for x, y in np.ndindex(10, 10)
+    ]
+    columns = ["x", "y", "cells_from_start", "imagined_end_in_goal_cell"]
+    probe = {"env_steps": 101_400, "per_cell": {"columns": columns, "rows": cells}}
+    (run / "fitness_100000.json").write_text(json.dumps(probe))
+    rings = [
+        {
+            "cells_from_start": d,
+            "goals": int((dist == d).sum()),
+            "success_same_cell_mean": float(d < 2),
+        }
+        for d in range(int(dist.max()) + 1)
+    ]
+    (run / "rings_100000.jsonl").write_text("\n".join(map(json.dumps, rings)) + "\n")
+    head, _, row = campaign_table.distance_table(tmp_path).splitlines()
+    goals = [int(dist[int(x), int(y)]) // 3 for x, y in EVAL_GOALS]
+    assert head.split(" | ")[1] == f"0-2 cells ({goals.count(0)} goal{'s' * (goals.count(0) != 1)})"
+    first = row.split(" | ")[1]  # cells 0, 1, 2 from the start: rings say 0 and 1 succeed
+    n = [int((dist == d).sum()) for d in range(3)]
+    imagined = n[1] / sum(n)
+    assert first == f"{(n[0] + n[1]) / sum(n):.2f} / {imagined:.2f}"
+    assert row.split(" | ")[0] == "| peg-s0, 100,000 (101,400)"
+    assert all(cell.strip(" |") == "0.00 / 0.00" for cell in row.split(" | ")[2:])
+
+
 def test_readme_table_is_each_milestone_of_reproduction_csv_beside_the_published_curves(tmp_path):
     """Known answer: our rows go to the milestone they were measured past (the first there),
     one column per method and seed, PEG first; the paper's values at the milestone beside them."""
