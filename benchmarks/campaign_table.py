@@ -9,8 +9,9 @@ those steps, the maze cells visited by each run and by random actions (DIR/cover
 each run's reach (DIR/NAME/rings_STEPS.jsonl). In a second block, from the fitness probe of
 each kept milestone of each run (DIR/NAME/fitness_STEPS.json, `benchmarks/fitness_map.py`): what
 PEG's goal fitness rewards, and where the achiever's imagined rollouts end with the explorer's
-intrinsic reward on their states. The tables replace the page's two generated blocks;
-`scripts/campaign.sh save` runs it.
+intrinsic reward on their states. In a third, success by maze distance from the start, real
+(the reach measure) and imagined (the probe). The tables replace the page's three generated
+blocks; `scripts/campaign.sh save` runs it.
 """
 
 from __future__ import annotations
