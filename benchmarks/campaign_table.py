@@ -20,6 +20,7 @@ import argparse
 import json
 from pathlib import Path
 
+from eval_distances import BAND, by_band
 from preset_study_table import reach_measures
 
 from peg.envs.pointmaze import EVAL_GOALS
@@ -29,8 +30,6 @@ from peg.report.reproduction import milestones, paper_at, read_rows, run_identit
 COMMAND = "benchmarks/campaign_table.py"
 FITNESS_BLOCK = f"{COMMAND}, PEG fitness"
 DISTANCE_BLOCK = f"{COMMAND}, by distance"
-BAND = 3
-"""Cells of maze distance per column of the distance table."""
 
 
 def campaign_runs(folder: Path) -> list[Path]:
@@ -209,13 +208,9 @@ def distance_table(folder: Path) -> str:
     head += [f"{b * BAND}-{b * BAND + BAND - 1} cells ({_goals(goals.count(b))})" for b in bands]
     rows = []
     for label, probe, rings in probes:
-        real: dict[int, list[float]] = {}
+        real = {}
         if rings.exists():
-            for line in rings.read_text().splitlines():
-                ring = json.loads(line)
-                band = real.setdefault(ring["cells_from_start"] // BAND, [0.0, 0.0])
-                band[0] += ring["success_same_cell_mean"] * ring["goals"]
-                band[1] += ring["goals"]
+            real = by_band([json.loads(line) for line in rings.read_text().splitlines()])
         imagined: dict[int, list[float]] = {}
         for c in per_cell(probe):
             imagined.setdefault(c["cells_from_start"] // BAND, []).append(
@@ -223,7 +218,7 @@ def distance_table(folder: Path) -> str:
             )
         row = [label]
         for b in bands:
-            ours = f"{real[b][0] / real[b][1]:.2f}" if b in real else "-"
+            ours = f"{real[b]:.2f}" if b in real else "-"
             row.append(f"{ours} / {sum(imagined[b]) / len(imagined[b]):.2f}")
         rows.append(row)
     return markdown(head, rows)

@@ -45,6 +45,36 @@ def goal_diagnostics(cfg: Config, agent: Agent, goals: np.ndarray) -> dict[str, 
     }
 
 
+def ring_rows(cfg: Config, agent: Agent, steps: int, episodes: int = 1) -> list[dict[str, object]]:
+    """The reach measure: every cell centre as a goal (`episodes` each), grouped by its maze
+    (BFS) distance in cells from the start cell, one row per distance. Seeds torch (the
+    posterior is sampled while acting), so a checkpoint always gives the same rows."""
+    torch.manual_seed(0)
+    maze = load_layout(cfg.pointmaze.layout)
+    dist = bfs_distances(maze, maze.start_cell)
+    rows = []
+    for d in range(int(dist.max()) + 1):
+        cells = np.repeat(np.argwhere(dist == d).astype(np.float32), episodes, axis=0)
+        row = {"env_steps": steps, "cells_from_start": d, "goals": len(cells)}
+        rows.append({**row, **goal_diagnostics(cfg, agent, cells)})
+    return rows
+
+
+BAND = 3
+"""Maze distances (cells from the start) per band in `by_band`."""
+
+
+def by_band(rows: list[dict], width: int = BAND) -> dict[int, float]:
+    """Same-cell success over every cell of each band of `width` distances of `ring_rows`
+    output (band b holds distances b * width to b * width + width - 1)."""
+    pooled: dict[int, list[float]] = {}
+    for row in rows:
+        band = pooled.setdefault(int(row["cells_from_start"]) // width, [0.0, 0.0])
+        band[0] += float(row["success_same_cell_mean"]) * int(row["goals"])
+        band[1] += int(row["goals"])
+    return {b: hit / n for b, (hit, n) in sorted(pooled.items())}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("logdir", type=Path)
@@ -58,12 +88,8 @@ def main() -> None:
         goals = np.repeat(make_run_env(cfg).eval_goals(), ns.episodes, axis=0)
         print(json.dumps({"env_steps": steps, **goal_diagnostics(cfg, agent, goals)}))
         return
-    maze = load_layout(cfg.pointmaze.layout)
-    dist = bfs_distances(maze, maze.start_cell)
-    for d in range(int(dist.max()) + 1):
-        cells = np.repeat(np.argwhere(dist == d).astype(np.float32), ns.episodes, axis=0)
-        row = {"env_steps": steps, "cells_from_start": d, "goals": len(cells)}
-        print(json.dumps({**row, **goal_diagnostics(cfg, agent, cells)}))
+    for row in ring_rows(cfg, agent, steps, ns.episodes):
+        print(json.dumps(row))
 
 
 if __name__ == "__main__":

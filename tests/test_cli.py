@@ -259,6 +259,51 @@ def test_ensemble_whatif_scores_as_the_probe_does(trained_run, tmp_path):
     assert "Traceback" not in refused.stderr
 
 
+ACHIEVER_WHATIF = FITNESS_MAP.with_name("achiever_whatif.py")
+EVAL_DISTANCES = FITNESS_MAP.with_name("eval_distances.py")
+
+
+@pytest.mark.slow
+def test_achiever_whatif_starts_from_the_runs_reach_and_trains_a_copy(trained_run):
+    """benchmarks/achiever_whatif.py on a real run: before training, each arm's reach is the
+    checkpoint's own (eval_distances.py --rings, pooled into bands); then the copy learns (its
+    losses are reported) while the run directory stays as it was; a malformed arm is refused."""
+    logdir, *_ = trained_run
+    before = {p: p.read_bytes() for p in sorted(logdir.rglob("*")) if p.is_file()}
+    rings = subprocess.run(
+        [sys.executable, str(EVAL_DISTANCES), str(logdir), "--rings"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert rings.returncode == 0, rings.stderr
+    rows = [json.loads(line) for line in rings.stdout.splitlines()]
+    whatif = [sys.executable, str(ACHIEVER_WHATIF), str(logdir), "--replay", str(logdir)]
+    out = subprocess.run(
+        [*whatif, "--arms", "4x20", "4x0", "--updates", "2", "--report-every", "1", "--pool", "8"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert out.returncode == 0, out.stderr
+    lines = [json.loads(line) for line in out.stdout.splitlines()]
+    assert [(x["arm"], x["updates"]) for x in lines] == [
+        (name, step) for name in ("4x20", "4x200") for step in (0, 1, 2)
+    ]
+    goals = sum(r["goals"] for r in rows)
+    hits = sum(r["success_same_cell_mean"] * r["goals"] for r in rows)
+    for start in (lines[0], lines[3]):
+        assert start["same_cell_success_every_cell"] == pytest.approx(hits / goals, abs=1e-3)
+        assert start["actor_loss"] is None and start["cpu_s_per_update"] is None
+    assert all(x["td_loss"] > 0 and x["cpu_s_per_update"] > 0 for x in lines if x["updates"])
+    after = {p: p.read_bytes() for p in sorted(logdir.rglob("*")) if p.is_file()}
+    assert after == before, "the what-if wrote into the run directory"
+
+    refused = subprocess.run([*whatif, "--arms", "0x20"], capture_output=True, text=True)
+    assert refused.returncode == 2 and "'0x20'" in refused.stderr.strip().splitlines()[-1]
+    assert "Traceback" not in refused.stderr
+
+
 def load_fitness_map(monkeypatch):
     """benchmarks/fitness_map.py as a module."""
     import importlib.util

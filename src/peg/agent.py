@@ -65,22 +65,9 @@ class Agent(nn.Module):
         wm_ok = optimizer_step(wm_loss, self.wm_opt, self.wm.parameters(), self.cfg.model.grad_clip)
 
         post = post.detach()
-        start = post.map(lambda x: x.reshape(-1, x.shape[-1]))
-        b, t = batch["obs"].shape[:2]
-        count = b * t
-        # Which replay sequence each start comes from (D's negatives pair different ones). It is
-        # made on the host, where D draws its pairs, so that nothing here waits on the device.
-        sequence = torch.arange(b).repeat_interleave(t)
-        # Training goals: other states of the same batch, shuffled, embedded by the encoder as
-        # the world-model step left it (the original encodes them inside the achiever's update).
-        goal_obs = batch["obs"].flatten(0, 1)[torch.randperm(count, device=self.device)]
-        starts = self.cfg.behavior.imagine_starts
-        if 0 < starts < count:
-            keep = torch.randperm(count)[:starts]
-            sequence = sequence[keep]
-            keep = keep.to(self.device)
-            start, goal_obs = start.map(lambda x: x[keep]), goal_obs[keep]
-        goals = self.encode_goal(goal_obs)
+        start, goals, sequence = self.achiever_inputs(
+            post, batch["obs"], self.cfg.behavior.imagine_starts
+        )
         with self.autocast():
             metrics = dict(wm_metrics)
             metrics.update(self.achiever.train_step(self.wm, start, goals, sequence))
@@ -89,6 +76,28 @@ class Agent(nn.Module):
         metrics["wm/loss"] = wm_loss.detach()
         metrics["wm/skipped"] = (~wm_ok).float()
         return _as_floats(metrics)
+
+    def achiever_inputs(
+        self, post: State, obs: torch.Tensor, starts: int
+    ) -> tuple[State, torch.Tensor, torch.Tensor]:
+        """The achiever's update inputs from a batch's posterior `post` and observations `obs`
+        (B, T, ...): imagination starts (N,), their training goals' embeddings (N, E) and the
+        replay sequence of each start (N,), with N = `starts` random states (0: every state)."""
+        start = post.map(lambda x: x.reshape(-1, x.shape[-1]))
+        b, t = obs.shape[:2]
+        count = b * t
+        # Which replay sequence each start comes from (D's negatives pair different ones). It is
+        # made on the host, where D draws its pairs, so that nothing here waits on the device.
+        sequence = torch.arange(b).repeat_interleave(t)
+        # Training goals: other states of the same batch, shuffled, embedded by the encoder as
+        # the world-model step left it (the original encodes them inside the achiever's update).
+        goal_obs = obs.flatten(0, 1)[torch.randperm(count, device=self.device)]
+        if 0 < starts < count:
+            keep = torch.randperm(count)[:starts]
+            sequence = sequence[keep]
+            keep = keep.to(self.device)
+            start, goal_obs = start.map(lambda x: x[keep]), goal_obs[keep]
+        return start, self.encode_goal(goal_obs), sequence
 
     # ----------------------------------------------------------------------------- acting
     def initial(self, batch: int) -> PolicyState:

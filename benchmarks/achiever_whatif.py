@@ -1,0 +1,119 @@
+"""Would more achiever training reach the far cells? A what-if on a kept checkpoint of a Point
+Maze run.
+
+    python benchmarks/achiever_whatif.py CKPT_DIR --replay RUN_DIR [--arms 16x200 45x0]
+        [--updates 2000] [--report-every 500] [--pool 4096] [--seed 0]
+
+The checkpoint's world model stays frozen. Each `--arms` entry BxS trains a copy of the run's
+achiever (actor, critic, temporal distance D and their optimizers) as the run does
+(`Agent.achiever_inputs`, `Achiever.train_step`) on batches of B real 50-step sequences with S
+imagination starts each (0: every state of the batch, as the original): `16x200` is the `cpu`
+preset's update, `45x0` one of the original's two batches. The batches come from the posterior
+of `--pool` real sequences of the run's replay up to the checkpoint, computed once; every arm
+draws the same batches. Before its first step and every `--report-every` steps, one JSON line:
+the reach measure of the copy (`eval_distances.ring_rows`: one deterministic achiever episode
+to every cell; at 0 updates exactly the checkpoint's own), its same-cell success pooled into
+bands of `eval_distances.BAND` cells of maze distance and over every cell, the mean actor and D
+losses since the last line, and the CPU seconds per update. Reads the directories only.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import re
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from eval_distances import BAND, by_band, ring_rows
+from fitness_map import load_probe, real_sequences
+
+from peg.report.reproduction import git_commit
+
+
+def arm(text: str) -> tuple[int, int]:
+    """(sequences per batch, imagination starts) from 'BxS'; argparse's error otherwise."""
+    if not (match := re.fullmatch(r"(\d+)x(\d+)", text)) or int(match[1]) == 0:
+        raise argparse.ArgumentTypeError(f"{text!r}: give BATCHxSTARTS, e.g. 16x200 or 45x0")
+    return int(match[1]), int(match[2])
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("ckpt_dir", type=Path)
+    parser.add_argument("--replay", type=Path, required=True, help="the run whose replay to use")
+    parser.add_argument("--arms", type=arm, nargs="+", default=[(16, 200), (45, 0)])
+    parser.add_argument("--updates", type=int, default=2000)
+    parser.add_argument("--report-every", type=int, default=500)
+    parser.add_argument("--pool", type=int, default=4096, help="real 50-step sequences")
+    parser.add_argument("--seed", type=int, default=0)
+    ns = parser.parse_args()
+    if ns.updates < 1 or not 1 <= ns.report_every <= ns.updates:
+        parser.error(
+            f"--updates {ns.updates} --report-every {ns.report_every}: "
+            "need 1 <= report-every <= updates"
+        )
+    biggest = max(batch for batch, _ in ns.arms)
+    if ns.pool < biggest:
+        parser.error(f"--pool {ns.pool}: need at least the largest batch, {biggest} sequences")
+    try:
+        probe = load_probe(ns.ckpt_dir, ns.replay, ns.seed)
+    except ValueError as e:
+        parser.error(str(e))
+    agent, cfg = probe.agent, probe.cfg
+    pool, sample = real_sequences(probe.episodes, cfg, agent, ns.seed + 2, ns.pool)
+    pool = pool.map(lambda x: x.transpose(0, 1))  # (B, T), as the replay's batches
+    obs = torch.as_tensor(sample[agent.wm.spec.kind], device=agent.device)
+    commit = git_commit(Path(__file__).parent, ("src", "benchmarks"))
+    run_achiever = agent.achiever
+
+    def report(name: str, updates: int, losses: dict[str, list[float]], cpu_s: float) -> None:
+        rows = ring_rows(cfg, agent, probe.steps)
+        hits = sum(float(r["success_same_cell_mean"]) * int(r["goals"]) for r in rows)
+        line = {
+            "ckpt_dir": str(ns.ckpt_dir),
+            "env_steps": probe.steps,
+            "arm": name,
+            "updates": updates,
+            "same_cell_success_every_cell": round(hits / sum(int(r["goals"]) for r in rows), 3),
+            "success_by_band": {
+                f"{b * BAND}-{b * BAND + BAND - 1}": round(s, 3) for b, s in by_band(rows).items()
+            },
+            **{k: round(float(np.mean(v)), 4) if v else None for k, v in losses.items()},
+            "cpu_s_per_update": round(cpu_s, 3) if updates else None,
+            "commit": commit,
+        }
+        print(json.dumps(line), flush=True)
+
+    try:
+        for batch, starts in ns.arms:
+            name = f"{batch}x{starts or batch * pool.stoch.shape[1]}"
+            rng = np.random.default_rng(ns.seed)  # every arm draws the same batches
+            torch.manual_seed(ns.seed)
+            agent.achiever = copy.deepcopy(run_achiever)  # its optimizers' state too
+            losses: dict[str, list[float]] = {"actor_loss": [], "td_loss": []}
+            report(name, 0, losses, 0.0)
+            clock = time.process_time()
+            for step in range(1, ns.updates + 1):
+                pick = torch.as_tensor(rng.choice(ns.pool, batch, replace=False))
+                start, goals, sequence = agent.achiever_inputs(
+                    pool.map(lambda x, i=pick: x[i]), obs[pick], starts
+                )
+                with agent.autocast():
+                    out = agent.achiever.train_step(agent.wm, start, goals, sequence)
+                losses["actor_loss"].append(float(out["achiever/actor_loss"]))
+                losses["td_loss"].append(float(out["td/loss"]))
+                if step % ns.report_every == 0 or step == ns.updates:
+                    cpu_s = (time.process_time() - clock) / len(losses["td_loss"])
+                    report(name, step, losses, cpu_s)
+                    losses = {k: [] for k in losses}
+                    clock = time.process_time()
+    finally:
+        agent.achiever = run_achiever
+
+
+if __name__ == "__main__":
+    main()
