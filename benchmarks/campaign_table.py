@@ -20,6 +20,7 @@ import argparse
 import json
 from pathlib import Path
 
+import numpy as np
 from eval_distances import BAND, by_band
 from preset_study_table import reach_measures
 
@@ -198,7 +199,8 @@ def distance_table(folder: Path) -> str:
     BAND cells: real (the reach measure, rings_M.jsonl: the deterministic achiever's 50-step
     episode enters the goal's cell, one per cell) and imagined (the fitness probe: the decoded
     last state of its 25-step rollouts is in the goal's cell, 16 per cell), over every cell of
-    the band. The header counts the evaluation goals in each band."""
+    the band, then the mean temporal distance D (env steps) from the start to the band's goals,
+    the achiever's reward. The header counts the evaluation goals in each band."""
     probes = fitness_probes(folder)
     cells = per_cell(probes[0][1])
     distance = {(c["x"], c["y"]): c["cells_from_start"] for c in cells}
@@ -212,14 +214,15 @@ def distance_table(folder: Path) -> str:
         if rings.exists():
             real = by_band([json.loads(line) for line in rings.read_text().splitlines()])
         imagined: dict[int, list[float]] = {}
+        steps: dict[int, list[float]] = {}
         for c in per_cell(probe):
-            imagined.setdefault(c["cells_from_start"] // BAND, []).append(
-                c["imagined_end_in_goal_cell"]
-            )
+            band = c["cells_from_start"] // BAND
+            imagined.setdefault(band, []).append(c["imagined_end_in_goal_cell"])
+            steps.setdefault(band, []).append(c["temporal_distance_from_start"])
         row = [label]
         for b in bands:
             ours = f"{real[b]:.2f}" if b in real else "-"
-            row.append(f"{ours} / {sum(imagined[b]) / len(imagined[b]):.2f}")
+            row.append(f"{ours} / {np.mean(imagined[b]):.2f} / {np.mean(steps[b]):.1f}")
         rows.append(row)
     return markdown(head, rows)
 

@@ -32,7 +32,9 @@ visited their cell, and its mean in each quarter of those states by that count (
 reward falls with visits). Whether the imagined states are new to the model at all: the mean
 distance of their features (the ensemble's input but the action) to the nearest of those real
 states', for imagined states in visited and in never-visited cells, and of the posterior
-states of 16 other real sequences (the scale of a familiar state).
+states of 16 other real sequences (the scale of a familiar state). What the achiever's reward
+sees: the temporal distance D, in env steps, from the start state to each cell's goal (its
+reward is minus D; a D that stops growing with the maze distance cannot lead it farther).
 
 The printed JSON gives the rank correlation of fitness with visits over the reachable cells,
 the mean percentile of the never-visited cells' fitness, the share of the fitness a smooth
@@ -267,6 +269,16 @@ def imagine(probe: Probe, samples: int) -> list[tuple[State, torch.Tensor, np.nd
     return rollouts
 
 
+def start_distances(probe: Probe) -> np.ndarray:
+    """The achiever's temporal distance D in env steps (`TemporalDistance.steps`) from the start
+    state's embed-head output to each cell's goal embedding, (cells,)."""
+    agent = probe.agent
+    with torch.no_grad(), agent.autocast():
+        start = agent.wm.embed_head(probe.latent.feat()).float()
+        steps = agent.achiever.distance.steps(start.expand(len(probe.cells), -1), probe.embed)
+    return steps.float().cpu().numpy()
+
+
 def imagined_in_unvisited(
     probe: Probe, rollouts: list[tuple[State, torch.Tensor, np.ndarray]]
 ) -> np.ndarray:
@@ -385,6 +397,7 @@ def main() -> None:
         rewards = imagined_rewards(agent.explorer.disagreement, rollouts)
     imagined_near = imagined_near.reshape(imagined_new.shape)
     dist = bfs_distances(maze, maze.start_cell)[ij[:, 0], ij[:, 1]]
+    d_steps = start_distances(probe)
     best = np.argsort(fitness)[::-1][:5]
     searched = maze.cell_of(means)
     grid = np.full((maze.width, maze.height), np.nan)  # fitness by cell, for lookups and the map
@@ -454,6 +467,7 @@ def main() -> None:
                 "cells_from_start",
                 "imagined_wall_crossings_per_rollout",
                 "imagined_end_in_goal_cell",
+                "temporal_distance_from_start",
             ],
             "rows": [
                 [
@@ -465,8 +479,9 @@ def main() -> None:
                     int(d),
                     round(c, 3),
                     round(float(e), 3),
+                    round(float(t), 2),
                 ]
-                for (x, y), f, s, v, d, c, e in zip(
+                for (x, y), f, s, v, d, c, e, t in zip(
                     ij,
                     fitness,
                     spread,
@@ -474,6 +489,7 @@ def main() -> None:
                     dist,
                     crossed / ns.samples,
                     end_in_goal,
+                    d_steps,
                     strict=True,
                 )
             ],

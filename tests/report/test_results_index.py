@@ -177,9 +177,11 @@ def test_distance_table_bands_real_and_imagined_success_by_maze_distance(tmp_pat
     run.mkdir()
     (run / "config.yaml").write_text("env: pointmaze\n")
     cells = [
-        [float(x), float(y), int(dist[x, y]), float(dist[x, y] == 1)] for x, y in np.ndindex(10, 10)
+        [float(x), float(y), int(dist[x, y]), float(dist[x, y] == 1), 2.0 * dist[x, y]]
+        for x, y in np.ndindex(10, 10)
     ]
     columns = ["x", "y", "cells_from_start", "imagined_end_in_goal_cell"]
+    columns.append("temporal_distance_from_start")
     probe = {"env_steps": 101_400, "per_cell": {"columns": columns, "rows": cells}}
     (run / "fitness_100000.json").write_text(json.dumps(probe))
     rings = [
@@ -197,9 +199,10 @@ def test_distance_table_bands_real_and_imagined_success_by_maze_distance(tmp_pat
     first = row.split(" | ")[1]  # cells 0, 1, 2 from the start: rings say 0 and 1 succeed
     n = [int((dist == d).sum()) for d in range(3)]
     imagined = n[1] / sum(n)
-    assert first == f"{(n[0] + n[1]) / sum(n):.2f} / {imagined:.2f}"
+    steps = 2.0 * (n[1] + 2 * n[2]) / sum(n)
+    assert first == f"{(n[0] + n[1]) / sum(n):.2f} / {imagined:.2f} / {steps:.1f}"
     assert row.split(" | ")[0] == "| peg-s0, 100,000 (101,400)"
-    assert all(cell.strip(" |") == "0.00 / 0.00" for cell in row.split(" | ")[2:])
+    assert all(cell.strip(" |").startswith("0.00 / 0.00 / ") for cell in row.split(" | ")[2:])
 
 
 def test_readme_table_is_each_milestone_of_reproduction_csv_beside_the_published_curves(tmp_path):
