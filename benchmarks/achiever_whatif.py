@@ -2,25 +2,30 @@
 Maze run.
 
     python benchmarks/achiever_whatif.py CKPT_DIR --replay RUN_DIR [--arms 16x200 45x0]
-        [--updates 2000] [--report-every 500] [--pool 4096] [--seed 0]
+        [--updates 2000] [--report-every 500] [--pool 4096] [--td-negative-factor F] [--seed 0]
 
 The checkpoint's world model stays frozen. Each `--arms` entry BxS trains a copy of the run's
 achiever (actor, critic, temporal distance D and their optimizers) as the run does
 (`Agent.achiever_inputs`, `Achiever.train_step`) on batches of B real 50-step sequences with S
 imagination starts each (0: every state of the batch, as the original): `16x200` is the `cpu`
-preset's update, `45x0` one of the original's two batches. The batches come from the posterior
+preset's update, `45x0` one of the original's two batches. `--td-negative-factor` trains the
+copies' D with that many negative pairs per positive instead of the run's (0: none, the
+original's Point Maze value). The batches come from the posterior
 of `--pool` real sequences of the run's replay up to the checkpoint, computed once; every arm
 draws the same batches. Before its first step and every `--report-every` steps, one JSON line:
 the reach measure of the copy (`eval_distances.ring_rows`: one deterministic achiever episode
 to every cell; at 0 updates exactly the checkpoint's own), its same-cell success pooled into
-bands of `eval_distances.BAND` cells of maze distance and over every cell, the mean actor and D
-losses since the last line, and the CPU seconds per update. Reads the directories only.
+bands of `eval_distances.BAND` cells of maze distance and over every cell, the mean of D (env
+steps from the start state to each cell's goal, `fitness_map.start_distances`) per band, the
+mean actor and D losses since the last line, and the CPU seconds per update. Reads the
+directories only.
 """
 
 from __future__ import annotations
 
 import argparse
 import copy
+import dataclasses
 import json
 import re
 import time
@@ -29,8 +34,9 @@ from pathlib import Path
 import numpy as np
 import torch
 from eval_distances import BAND, by_band, ring_rows
-from fitness_map import load_probe, real_sequences
+from fitness_map import load_probe, real_sequences, start_distances
 
+from peg.envs.pointmaze import bfs_distances
 from peg.report.reproduction import git_commit
 
 
@@ -49,6 +55,9 @@ def main() -> None:
     parser.add_argument("--updates", type=int, default=2000)
     parser.add_argument("--report-every", type=int, default=500)
     parser.add_argument("--pool", type=int, default=4096, help="real 50-step sequences")
+    parser.add_argument(
+        "--td-negative-factor", type=float, help="D's negatives (default: the run's)"
+    )
     parser.add_argument("--seed", type=int, default=0)
     ns = parser.parse_args()
     if ns.updates < 1 or not 1 <= ns.report_every <= ns.updates:
@@ -69,9 +78,12 @@ def main() -> None:
     obs = torch.as_tensor(sample[agent.wm.spec.kind], device=agent.device)
     commit = git_commit(Path(__file__).parent, ("src", "benchmarks"))
     run_achiever = agent.achiever
+    dist = bfs_distances(probe.maze, probe.maze.start_cell)
+    probe_bands = dist[probe.cells[:, 0].astype(int), probe.cells[:, 1].astype(int)]
 
     def report(name: str, updates: int, losses: dict[str, list[float]], cpu_s: float) -> None:
         rows = ring_rows(cfg, agent, probe.steps)
+        steps, bands = start_distances(probe), probe_bands // BAND
         hits = sum(float(r["success_same_cell_mean"]) * int(r["goals"]) for r in rows)
         line = {
             "ckpt_dir": str(ns.ckpt_dir),
@@ -82,6 +94,11 @@ def main() -> None:
             "success_by_band": {
                 f"{b * BAND}-{b * BAND + BAND - 1}": round(s, 3) for b, s in by_band(rows).items()
             },
+            "temporal_distance_by_band": {
+                f"{b * BAND}-{b * BAND + BAND - 1}": round(float(steps[bands == b].mean()), 2)
+                for b in np.unique(bands)
+            },
+            "td_negative_factor": agent.achiever.distance.cfg.td_negative_factor,
             **{k: round(float(np.mean(v)), 4) if v else None for k, v in losses.items()},
             "cpu_s_per_update": round(cpu_s, 3) if updates else None,
             "commit": commit,
@@ -94,6 +111,11 @@ def main() -> None:
             rng = np.random.default_rng(ns.seed)  # every arm draws the same batches
             torch.manual_seed(ns.seed)
             agent.achiever = copy.deepcopy(run_achiever)  # its optimizers' state too
+            if ns.td_negative_factor is not None:
+                distance = agent.achiever.distance
+                distance.cfg = dataclasses.replace(
+                    distance.cfg, td_negative_factor=ns.td_negative_factor
+                )
             losses: dict[str, list[float]] = {"actor_loss": [], "td_loss": []}
             report(name, 0, losses, 0.0)
             clock = time.process_time()
