@@ -174,10 +174,13 @@ def test_fitness_map_scores_every_cell_and_counts_the_replay(trained_run, tmp_pa
     assert report["search_cells_fitness_percentile"] == [  # a cell apart at most: rows are rounded
         pytest.approx(np.mean([f < fitness[c] for f in fitness.values()]), abs=0.011) for c in ends
     ]
-    ends = report["imagined_end_in_goal_cell"]  # per goal in the last column, and by group
+    column = report["per_cell"]["columns"].index
+    ends = report["imagined_end_in_goal_cell"]  # per goal in its column, and by group
     for group, seen in (("visited_goals", True), ("unvisited_goals", False)):
-        shares = [r[-1] for r in rows if (r[4] > 0) == seen]
+        shares = [r[column("imagined_end_in_goal_cell")] for r in rows if (r[4] > 0) == seen]
         assert ends[group] == (pytest.approx(np.mean(shares), abs=1e-3) if shares else None)
+    steps = [r[column("temporal_distance_from_start")] for r in rows]  # D from the start
+    assert all(np.isfinite(steps)) and len(set(steps)) > 1
     states = report["imagined_states_in_unvisited_cells"]
     horizon = yaml.safe_load((logdir / "config.yaml").read_text())["planner"]["horizon"]
     assert states["of"] == 2 * horizon * 100 and 0 <= states["count"] <= states["of"]
