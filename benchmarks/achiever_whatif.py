@@ -15,8 +15,10 @@ of `--pool` real sequences of the run's replay up to the checkpoint, computed on
 draws the same batches. Before its first step and every `--report-every` steps, one JSON line:
 the reach measure of the copy (`eval_distances.ring_rows`: one deterministic achiever episode
 to every cell; at 0 updates exactly the checkpoint's own), its same-cell success pooled into
-bands of `eval_distances.BAND` cells of maze distance and over every cell, the mean of D (env
-steps from the start state to each cell's goal, `fitness_map.start_distances`) per band, the
+bands of `eval_distances.BAND` cells of maze distance and over every cell; the same success in
+the world model (`--imagined` sampled achiever rollouts of an episode's length from the start
+state to every cell, a success when a decoded state lies in the goal's cell); the mean of D (env
+steps from the start state to each cell's goal, `fitness_map.start_distances`) per band; the
 mean actor and D losses since the last line, and the CPU seconds per update. Reads the
 directories only.
 """
@@ -34,9 +36,10 @@ from pathlib import Path
 import numpy as np
 import torch
 from eval_distances import BAND, by_band, ring_rows
-from fitness_map import load_probe, real_sequences, start_distances
+from fitness_map import decoded_positions, load_probe, real_sequences, start_distances
 
 from peg.envs.pointmaze import bfs_distances
+from peg.goals.fitness import achiever_rollout
 from peg.report.reproduction import git_commit
 
 
@@ -58,12 +61,13 @@ def main() -> None:
     parser.add_argument(
         "--td-negative-factor", type=float, help="D's negatives (default: the run's)"
     )
+    parser.add_argument("--imagined", type=int, default=4, help="imagined rollouts per cell")
     parser.add_argument("--seed", type=int, default=0)
     ns = parser.parse_args()
-    if ns.updates < 1 or not 1 <= ns.report_every <= ns.updates:
+    if ns.updates < 1 or not 1 <= ns.report_every <= ns.updates or ns.imagined < 1:
         parser.error(
-            f"--updates {ns.updates} --report-every {ns.report_every}: "
-            "need 1 <= report-every <= updates"
+            f"--updates {ns.updates} --report-every {ns.report_every} --imagined {ns.imagined}: "
+            "need 1 <= report-every <= updates and imagined >= 1"
         )
     biggest = max(batch for batch, _ in ns.arms)
     if ns.pool < biggest:
@@ -81,9 +85,20 @@ def main() -> None:
     dist = bfs_distances(probe.maze, probe.maze.start_cell)
     probe_bands = dist[probe.cells[:, 0].astype(int), probe.cells[:, 1].astype(int)]
 
+    def imagined_success() -> np.ndarray:
+        """Per cell: the share of `--imagined` rollouts that enter the goal's cell."""
+        hits = np.zeros(len(probe.cells))
+        goal_cells = probe.cells.astype(int)
+        for _ in range(ns.imagined):
+            states, _ = achiever_rollout(agent, probe.latent, probe.embed, probe.env.episode_length)
+            visited = probe.maze.cell_of(decoded_positions(agent, states))  # (H+1, cells, 2)
+            hits += (visited == goal_cells[None]).all(-1).any(0)
+        return hits / ns.imagined
+
     def report(name: str, updates: int, losses: dict[str, list[float]], cpu_s: float) -> None:
         rows = ring_rows(cfg, agent, probe.steps)
         steps, bands = start_distances(probe), probe_bands // BAND
+        imagined = imagined_success()
         hits = sum(float(r["success_same_cell_mean"]) * int(r["goals"]) for r in rows)
         line = {
             "ckpt_dir": str(ns.ckpt_dir),
@@ -93,6 +108,10 @@ def main() -> None:
             "same_cell_success_every_cell": round(hits / sum(int(r["goals"]) for r in rows), 3),
             "success_by_band": {
                 f"{b * BAND}-{b * BAND + BAND - 1}": round(s, 3) for b, s in by_band(rows).items()
+            },
+            "imagined_success_by_band": {
+                f"{b * BAND}-{b * BAND + BAND - 1}": round(float(imagined[bands == b].mean()), 3)
+                for b in np.unique(bands)
             },
             "temporal_distance_by_band": {
                 f"{b * BAND}-{b * BAND + BAND - 1}": round(float(steps[bands == b].mean()), 2)

@@ -282,7 +282,7 @@ def test_achiever_whatif_starts_from_the_runs_reach_and_trains_a_copy(trained_ru
     assert rings.returncode == 0, rings.stderr
     rows = [json.loads(line) for line in rings.stdout.splitlines()]
     whatif = [sys.executable, str(ACHIEVER_WHATIF), str(logdir), "--replay", str(logdir)]
-    small = ["--pool", "8", "--td-negative-factor", "0.5"]
+    small = ["--pool", "8", "--td-negative-factor", "0.5", "--imagined", "1"]
     out = subprocess.run(
         [*whatif, "--arms", "4x20", "4x0", "--updates", "2", "--report-every", "1", *small],
         capture_output=True,
@@ -300,7 +300,12 @@ def test_achiever_whatif_starts_from_the_runs_reach_and_trains_a_copy(trained_ru
         assert start["same_cell_success_every_cell"] == pytest.approx(hits / goals, abs=1e-3)
         assert start["actor_loss"] is None and start["cpu_s_per_update"] is None
     assert all(x["td_loss"] > 0 and x["cpu_s_per_update"] > 0 for x in lines if x["updates"])
-    assert all(len(x["temporal_distance_by_band"]) == len(x["success_by_band"]) for x in lines)
+    for x in lines:
+        bands = x["success_by_band"].keys()
+        assert (
+            x["temporal_distance_by_band"].keys() == x["imagined_success_by_band"].keys() == bands
+        )
+        assert all(0 <= v <= 1 for v in x["imagined_success_by_band"].values())
     assert {x["td_negative_factor"] for x in lines} == {0.5}  # as asked, not the run's
     after = {p: p.read_bytes() for p in sorted(logdir.rglob("*")) if p.is_file()}
     assert after == before, "the what-if wrote into the run directory"
