@@ -155,11 +155,9 @@ if len(recent) > 1 and recent[-1][0] > recent[0][0]:
     rate = (recent[-1][1] - recent[0][1]) / (recent[-1][0] - recent[0][0])
     milestone = (steps // 50_000 + 1) * 50_000
     if rate > 0 and steps < 400_000:
-        pace = (
-            f"; {rate:.1f} env steps/s over the last training hour: {milestone:,} in "
-            f"{(milestone - steps) / rate / 3600:.1f} h, 400,000 in "
-            f"{(400_000 - steps) / rate / 3600:.1f} h of training"
-        )
+        hours = {m: (m - steps) / rate / 3600 for m in sorted({min(milestone, 400_000), 400_000})}
+        eta = ", ".join(f"{m:,} in {h:.1f} h" for m, h in hours.items())
+        pace = f"; {rate:.1f} env steps/s over the last training hour: {eta} of training"
 print(f"{name}: {state}, {steps} env steps logged, {last}{pace}")
 EOF
 done
