@@ -36,7 +36,13 @@ from pathlib import Path
 import numpy as np
 import torch
 from eval_distances import BAND, by_band, ring_rows
-from fitness_map import decoded_positions, load_probe, real_sequences, start_distances
+from fitness_map import (
+    check_schedule,
+    decoded_positions,
+    load_probe,
+    real_sequences,
+    start_distances,
+)
 
 from peg.envs.pointmaze import bfs_distances
 from peg.goals.fitness import achiever_rollout
@@ -64,11 +70,7 @@ def main() -> None:
     parser.add_argument("--imagined", type=int, default=4, help="imagined rollouts per cell")
     parser.add_argument("--seed", type=int, default=0)
     ns = parser.parse_args()
-    if ns.updates < 1 or not 1 <= ns.report_every <= ns.updates or ns.imagined < 1:
-        parser.error(
-            f"--updates {ns.updates} --report-every {ns.report_every} --imagined {ns.imagined}: "
-            "need 1 <= report-every <= updates and imagined >= 1"
-        )
+    check_schedule(parser, ns, "--imagined")
     biggest = max(batch for batch, _ in ns.arms)
     if ns.pool < biggest:
         parser.error(f"--pool {ns.pool}: need at least the largest batch, {biggest} sequences")

@@ -33,6 +33,7 @@ import numpy as np
 import torch
 from fitness_map import (
     REWARD_SEQUENCES,
+    check_schedule,
     imagine,
     imagined_in_unvisited,
     imagined_rewards,
@@ -76,11 +77,7 @@ def main() -> None:
     parser.add_argument("--samples", type=int, default=16, help="rollouts per cell")
     parser.add_argument("--seed", type=int, default=0)
     ns = parser.parse_args()
-    if ns.updates < 1 or not 1 <= ns.report_every <= ns.updates or ns.samples < 1:
-        parser.error(
-            f"--updates {ns.updates} --report-every {ns.report_every} --samples {ns.samples}: "
-            "need 1 <= report-every <= updates and samples >= 1"
-        )
+    check_schedule(parser, ns, "--samples")
     try:
         probe = load_probe(ns.ckpt_dir, ns.replay, ns.seed)
     except ValueError as e:

@@ -317,6 +317,17 @@ GOAL_GROUPS = ("visited_goals", "unvisited_goals")
 """`split_mean`'s names for per-goal values, by whether the run visited the goal's cell."""
 
 
+def check_schedule(parser: argparse.ArgumentParser, ns: argparse.Namespace, rollouts: str) -> None:
+    """The what-ifs' one-line refusal of a bad `--updates` / `--report-every` and of fewer than
+    one rollout in the option `rollouts` (e.g. '--samples')."""
+    count = getattr(ns, rollouts.removeprefix("--").replace("-", "_"))
+    if ns.updates < 1 or not 1 <= ns.report_every <= ns.updates or count < 1:
+        parser.error(
+            f"--updates {ns.updates} --report-every {ns.report_every} {rollouts} {count}: "
+            f"need 1 <= report-every <= updates and {rollouts.removeprefix('--')} >= 1"
+        )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("ckpt_dir", type=Path)
