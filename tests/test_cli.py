@@ -315,6 +315,27 @@ def test_achiever_whatif_starts_from_the_runs_reach_and_trains_a_copy(trained_ru
     assert "Traceback" not in refused.stderr
 
 
+OPEN_LOOP_REACH = FITNESS_MAP.with_name("open_loop_reach.py")
+
+
+@pytest.mark.slow
+def test_open_loop_reach_covers_every_cell_once(trained_run):
+    """benchmarks/open_loop_reach.py on a real run: one line per band of maze distance, the
+    bands' goals adding up to the maze's reachable cells, shares in [0, 1]."""
+    logdir, *_ = trained_run
+    out = subprocess.run(
+        [sys.executable, str(OPEN_LOOP_REACH), str(logdir)], capture_output=True, text=True
+    )
+    assert out.returncode == 0, out.stderr
+    lines = [json.loads(line) for line in out.stdout.splitlines()]
+    assert sum(x["goals"] for x in lines) == 100 and lines[0]["cells_from_start"] == "0-2"
+    for x in lines:
+        shares = [x["real_success"], x["predicted_success"]]
+        if x["real_failures_predicted_as_successes"] is not None:
+            shares.append(x["real_failures_predicted_as_successes"])
+        assert all(0 <= v <= 1 for v in shares) and x["final_position_error"] >= 0
+
+
 def load_fitness_map(monkeypatch):
     """benchmarks/fitness_map.py as a module."""
     import importlib.util
