@@ -35,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from eval_distances import BAND, by_band, ring_rows
+from eval_distances import band_label, band_means, by_band, enters_cell, ring_rows
 from fitness_map import (
     check_schedule,
     decoded_positions,
@@ -85,22 +85,18 @@ def main() -> None:
     commit = git_commit(Path(__file__).parent, ("src", "benchmarks"))
     run_achiever = agent.achiever
     dist = bfs_distances(probe.maze, probe.maze.start_cell)
-    probe_bands = dist[probe.cells[:, 0].astype(int), probe.cells[:, 1].astype(int)]
+    cell_distances = dist[probe.cells[:, 0].astype(int), probe.cells[:, 1].astype(int)]
 
     def imagined_success() -> np.ndarray:
         """Per cell: the share of `--imagined` rollouts that enter the goal's cell."""
         hits = np.zeros(len(probe.cells))
-        goal_cells = probe.cells.astype(int)
         for _ in range(ns.imagined):
             states, _ = achiever_rollout(agent, probe.latent, probe.embed, probe.env.episode_length)
-            visited = probe.maze.cell_of(decoded_positions(agent, states))  # (H+1, cells, 2)
-            hits += (visited == goal_cells[None]).all(-1).any(0)
+            hits += enters_cell(probe.maze, decoded_positions(agent, states), probe.cells)
         return hits / ns.imagined
 
     def report(name: str, updates: int, losses: dict[str, list[float]], cpu_s: float) -> None:
         rows = ring_rows(cfg, agent, probe.steps)
-        steps, bands = start_distances(probe), probe_bands // BAND
-        imagined = imagined_success()
         hits = sum(float(r["success_same_cell_mean"]) * int(r["goals"]) for r in rows)
         line = {
             "ckpt_dir": str(ns.ckpt_dir),
@@ -108,16 +104,14 @@ def main() -> None:
             "arm": name,
             "updates": updates,
             "same_cell_success_every_cell": round(hits / sum(int(r["goals"]) for r in rows), 3),
-            "success_by_band": {
-                f"{b * BAND}-{b * BAND + BAND - 1}": round(s, 3) for b, s in by_band(rows).items()
-            },
+            "success_by_band": {band_label(b): round(s, 3) for b, s in by_band(rows).items()},
             "imagined_success_by_band": {
-                f"{b * BAND}-{b * BAND + BAND - 1}": round(float(imagined[bands == b].mean()), 3)
-                for b in np.unique(bands)
+                band_label(b): round(s, 3)
+                for b, s in band_means(imagined_success(), cell_distances).items()
             },
             "temporal_distance_by_band": {
-                f"{b * BAND}-{b * BAND + BAND - 1}": round(float(steps[bands == b].mean()), 2)
-                for b in np.unique(bands)
+                band_label(b): round(s, 2)
+                for b, s in band_means(start_distances(probe), cell_distances).items()
             },
             "td_negative_factor": agent.achiever.distance.cfg.td_negative_factor,
             **{k: round(float(np.mean(v)), 4) if v else None for k, v in losses.items()},

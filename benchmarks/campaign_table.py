@@ -21,7 +21,7 @@ import json
 from pathlib import Path
 
 import numpy as np
-from eval_distances import BAND, by_band
+from eval_distances import BAND, band_label, band_means, by_band
 from preset_study_table import reach_measures
 
 from peg.envs.pointmaze import EVAL_GOALS
@@ -207,22 +207,20 @@ def distance_table(folder: Path) -> str:
     bands = range(max(distance.values()) // BAND + 1)
     goals = [distance[(float(x), float(y))] // BAND for x, y in EVAL_GOALS]
     head = ["run, milestone (checkpoint)"]
-    head += [f"{b * BAND}-{b * BAND + BAND - 1} cells ({_goals(goals.count(b))})" for b in bands]
+    head += [f"{band_label(b)} cells ({_goals(goals.count(b))})" for b in bands]
     rows = []
     for label, probe, rings in probes:
         real = {}
         if rings.exists():
             real = by_band([json.loads(line) for line in rings.read_text().splitlines()])
-        imagined: dict[int, list[float]] = {}
-        steps: dict[int, list[float]] = {}
-        for c in per_cell(probe):
-            band = c["cells_from_start"] // BAND
-            imagined.setdefault(band, []).append(c["imagined_end_in_goal_cell"])
-            steps.setdefault(band, []).append(c["temporal_distance_from_start"])
+        ours_cells = per_cell(probe)
+        distances = np.array([c["cells_from_start"] for c in ours_cells])
+        imagined = band_means([c["imagined_end_in_goal_cell"] for c in ours_cells], distances)
+        steps = band_means([c["temporal_distance_from_start"] for c in ours_cells], distances)
         row = [label]
         for b in bands:
             ours = f"{real[b]:.2f}" if b in real else "-"
-            row.append(f"{ours} / {np.mean(imagined[b]):.2f} / {np.mean(steps[b]):.1f}")
+            row.append(f"{ours} / {imagined[b]:.2f} / {steps[b]:.1f}")
         rows.append(row)
     return markdown(head, rows)
 

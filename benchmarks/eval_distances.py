@@ -19,9 +19,14 @@ import torch
 
 from peg.agent import Agent
 from peg.config import Config
-from peg.envs.pointmaze import bfs_distances, load_layout
+from peg.envs.pointmaze import MazeLayout, bfs_distances, load_layout
 from peg.run.env_config import make_run_env
 from peg.run.evaluate import goal_episodes, load_run
+
+
+def enters_cell(maze: MazeLayout, path: np.ndarray, goal: np.ndarray) -> np.ndarray:
+    """Whether positions `path` (T, ..., 2) enter the cell of `goal` (..., 2) at any step."""
+    return (maze.cell_of(path) == maze.cell_of(goal)[None]).all(-1).any(0)
 
 
 def goal_diagnostics(cfg: Config, agent: Agent, goals: np.ndarray) -> dict[str, object]:
@@ -34,8 +39,7 @@ def goal_diagnostics(cfg: Config, agent: Agent, goals: np.ndarray) -> dict[str, 
         for ep, g in zip(episodes, goals, strict=True)
     ]
     same_cell = [
-        bool((maze.cell_of(ep["state"]) == maze.cell_of(g[None])).all(1).any())
-        for ep, g in zip(episodes, goals, strict=True)
+        bool(enters_cell(maze, ep["state"], g)) for ep, g in zip(episodes, goals, strict=True)
     ]
     return {
         "closest_per_goal": [round(d, 3) for d in closest],
@@ -62,6 +66,17 @@ def ring_rows(cfg: Config, agent: Agent, steps: int, episodes: int = 1) -> list[
 
 BAND = 3
 """Maze distances (cells from the start) per band in `by_band`."""
+
+
+def band_label(band: int) -> str:
+    """'6-8' for band 2: the maze distances the band holds."""
+    return f"{band * BAND}-{band * BAND + BAND - 1}"
+
+
+def band_means(values: np.ndarray, distances: np.ndarray) -> dict[int, float]:
+    """The mean of per-cell `values` over the cells of each band of their maze `distances`."""
+    bands = np.asarray(distances) // BAND
+    return {int(b): float(np.asarray(values)[bands == b].mean()) for b in np.unique(bands)}
 
 
 def by_band(rows: list[dict], width: int = BAND) -> dict[int, float]:

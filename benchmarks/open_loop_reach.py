@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from eval_distances import BAND
+from eval_distances import BAND, band_label, enters_cell
 
 from peg.envs.pointmaze import bfs_distances, load_layout
 from peg.report.figures import open_loop
@@ -45,9 +45,8 @@ def main() -> None:
     rows: dict[int, list[tuple[bool, bool, float]]] = {}
     for cell, ep in zip(cells, episodes, strict=True):
         pred = open_loop(agent, ep, key, context=1)[:, :2].astype(np.float64)
-        goal = maze.cell_of(cell[None])
-        real = bool((maze.cell_of(ep["state"][:, :2]) == goal).all(1).any())
-        imagined = bool((maze.cell_of(pred) == goal).all(1).any())
+        real = bool(enters_cell(maze, ep["state"][:, :2], cell))
+        imagined = bool(enters_cell(maze, pred, cell))
         error = float(np.linalg.norm(pred[-1] - ep["state"][-1, :2]))
         rows.setdefault(int(dist[int(cell[0]), int(cell[1])]) // BAND, []).append(
             (real, imagined, error)
@@ -58,7 +57,7 @@ def main() -> None:
         failed = ~real
         line = {
             "env_steps": int(state["counters"]["env_steps"]),
-            "cells_from_start": f"{band * BAND}-{band * BAND + BAND - 1}",
+            "cells_from_start": band_label(band),
             "goals": len(results),
             "real_success": round(float(real.mean()), 3),
             "predicted_success": round(float(imagined.mean()), 3),
