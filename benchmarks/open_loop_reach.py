@@ -7,10 +7,12 @@ For every cell of the maze as a goal, one deterministic achiever episode in the 
 the same episode from its first observation with its actions (`report.figures.open_loop`: the
 prior's mean, no sampling). One JSON line per band of `eval_distances.BAND` cells of maze
 distance from the start: the share of real episodes that enter the goal's cell, the share of
-predicted paths that do, the share of real failures the model predicts as successes, and the
-mean distance between the real and the predicted position at the episode's last step. A model
-that is optimistic about long paths predicts successes the maze refuses. Reads the directory
-only.
+predicted paths that do, the share of real failures the model predicts as successes, the mean
+distance between the real and the predicted position after `HORIZONS` steps open loop and at the
+episode's last step, the same distance for the posterior (every observation seen: the decoder's
+own error), and the share of predicted paths that go through a wall (`wall_crossings`; real
+paths never do, which the script checks). A model that is
+optimistic about long paths predicts successes the maze refuses. Reads the directory only.
 """
 
 from __future__ import annotations
@@ -23,11 +25,39 @@ import numpy as np
 import torch
 from eval_distances import BAND, band_label, enters_cell
 
-from peg.envs.pointmaze import bfs_distances, load_layout
+from peg.envs.pointmaze import MazeLayout, bfs_distances, load_layout
 from peg.report.figures import open_loop
 from peg.report.reproduction import git_commit
 from peg.run.env_config import make_run_env
 from peg.run.evaluate import goal_episodes, load_run
+
+HORIZONS = (1, 5, 10, 15, 25)
+"""Open-loop steps after the first observation at which the position error is reported."""
+
+
+INSIDE = 0.2
+"""How deep past a wall a path must get to count as through it: predicted positions are noisy by
+about 0.1 (the 1-step error), and real paths slide along walls."""
+
+
+def wall_crossings(maze: MazeLayout, path: np.ndarray) -> int:
+    """How often positions `path` (T, 2) go through a wall. The path's cell follows it while each
+    change is one the maze allows (the new cell's maze distance from the old equals their distance
+    on the grid); a change through a wall counts, and moves the cell, once the path is `INSIDE`
+    deep in the new cell, so noise along a wall does not count."""
+    cells = maze.cell_of(path)
+    deep = (np.abs(path - cells) <= 0.5 - INSIDE).all(-1)
+    crossings, current = 0, tuple(cells[0])
+    for cell, inside in zip(map(tuple, cells), deep, strict=True):
+        if cell == current:
+            continue
+        grid = abs(cell[0] - current[0]) + abs(cell[1] - current[1])
+        through_wall = bfs_distances(maze, current)[cell] != grid
+        if through_wall and not inside:
+            continue
+        crossings += int(through_wall)
+        current = cell
+    return crossings
 
 
 def main() -> None:
@@ -42,19 +72,38 @@ def main() -> None:
     envs = [make_run_env(cfg) for _ in range(len(cells))]
     episodes = goal_episodes(envs, agent, cells, np.random.default_rng(0))
     key = agent.wm.spec.kind
-    rows: dict[int, list[tuple[bool, bool, float]]] = {}
-    for cell, ep in zip(cells, episodes, strict=True):
-        pred = open_loop(agent, ep, key, context=1)[:, :2].astype(np.float64)
-        real = bool(enters_cell(maze, ep["state"][:, :2], cell))
-        imagined = bool(enters_cell(maze, pred, cell))
-        error = float(np.linalg.norm(pred[-1] - ep["state"][-1, :2]))
+    # The posterior's first state is sampled, so the order of the calls matters: all the open-loop
+    # predictions first (as before the posterior's error was reported), then the posteriors.
+    preds = [open_loop(agent, ep, key, context=1)[:, :2].astype(np.float64) for ep in episodes]
+    posteriors = [
+        open_loop(agent, ep, key, context=len(ep[key]))[:, :2].astype(np.float64) for ep in episodes
+    ]
+    rows: dict[int, list[dict]] = {}
+    for cell, ep, pred, posterior in zip(cells, episodes, preds, posteriors, strict=True):
+        truth = ep["state"][:, :2].astype(np.float64)
+        if wall_crossings(maze, truth):
+            raise SystemExit(f"a real episode toward {cell} went through a wall")
         rows.setdefault(int(dist[int(cell[0]), int(cell[1])]) // BAND, []).append(
-            (real, imagined, error)
+            {
+                "real": bool(enters_cell(maze, truth, cell)),
+                "imagined": bool(enters_cell(maze, pred, cell)),
+                "through_wall": wall_crossings(maze, pred) > 0,
+                "error": np.linalg.norm(pred - truth, axis=-1),
+                "posterior_error": float(np.linalg.norm(posterior - truth, axis=-1).mean()),
+            }
         )
     commit = git_commit(Path(__file__).parent, ("src", "benchmarks"))
     for band, results in sorted(rows.items()):
-        real, imagined, error = (np.array(x) for x in zip(*results, strict=True))
+        real, imagined, through_wall = (
+            np.array([r[k] for r in results]) for k in ("real", "imagined", "through_wall")
+        )
+        errors = [r["error"] for r in results]
         failed = ~real
+        by_horizon = {
+            str(h): round(float(np.mean([e[h] for e in errors if len(e) > h])), 3)
+            for h in HORIZONS
+            if any(len(e) > h for e in errors)
+        }
         line = {
             "env_steps": int(state["counters"]["env_steps"]),
             "cells_from_start": band_label(band),
@@ -64,7 +113,15 @@ def main() -> None:
             "real_failures_predicted_as_successes": (
                 round(float(imagined[failed].mean()), 3) if failed.any() else None
             ),
-            "final_position_error": round(float(error.mean()), 3),
+            "final_position_error": round(float(np.mean([e[-1] for e in errors])), 3),
+            "position_error_by_horizon": by_horizon,
+            "posterior_position_error": round(
+                float(np.mean([r["posterior_error"] for r in results])), 3
+            ),
+            "predicted_paths_through_walls": round(float(through_wall.mean()), 3),
+            "predicted_successes_through_walls": (
+                round(float(through_wall[imagined].mean()), 3) if imagined.any() else None
+            ),
             "commit": commit,
         }
         print(json.dumps(line))

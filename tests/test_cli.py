@@ -334,6 +334,41 @@ def test_open_loop_reach_covers_every_cell_once(trained_run):
         if x["real_failures_predicted_as_successes"] is not None:
             shares.append(x["real_failures_predicted_as_successes"])
         assert all(0 <= v <= 1 for v in shares) and x["final_position_error"] >= 0
+        assert 0 <= x["predicted_paths_through_walls"] <= 1 and x["posterior_position_error"] >= 0
+        assert set(x["position_error_by_horizon"]) <= {"1", "5", "10", "15", "25"}
+
+
+def test_wall_crossings_count_a_path_through_a_wall_not_noise_along_it(monkeypatch):
+    """Known answers on the shipped maze: a random-action path of the real dynamics never goes
+    through a wall; a path jumping across a blocked boundary does once it is deep in the far
+    cell; jitter of 0.1 across that boundary does not count."""
+    from peg.envs.pointmaze import PointMazeCore, bfs_distances, load_layout
+
+    monkeypatch.syspath_prepend(str(OPEN_LOOP_REACH.parent))
+    from open_loop_reach import wall_crossings
+
+    maze = load_layout()
+    core, rng = PointMazeCore(maze), np.random.default_rng(0)
+    pos = np.zeros((64, 2))
+    paths = [pos]
+    for _ in range(200):
+        pos = core.step(pos, rng.uniform(-0.95, 0.95, pos.shape), rng)
+        paths.append(pos)
+    paths = np.stack(paths, 1)
+    assert len({tuple(c) for c in maze.cell_of(paths).reshape(-1, 2)}) > 20  # it went places
+    assert all(wall_crossings(maze, path) == 0 for path in paths)
+
+    # A blocked boundary between two neighbouring open cells: x = i - 0.5 in row y.
+    i, y = next(
+        (i + 1, y)
+        for i, y in np.argwhere(maze.vwall[1:-1])
+        if bfs_distances(maze, (i, y))[i + 1, y] > 1
+    )
+    left, right = np.array([i - 1.0, y]), np.array([i, y], float)
+    jitter = np.array([left, [i - 0.45, y], [i - 0.55, y], [i - 0.45, y], left])
+    assert wall_crossings(maze, jitter) == 0
+    assert wall_crossings(maze, np.array([left, [i - 0.45, y], right])) == 1
+    assert wall_crossings(maze, np.array([left, right, left])) == 2
 
 
 def load_fitness_map(monkeypatch):
