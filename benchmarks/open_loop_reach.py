@@ -11,7 +11,8 @@ predicted paths that do, the share of real failures the model predicts as succes
 distance between the real and the predicted position after `HORIZONS` steps open loop and at the
 episode's last step, the same distance for the posterior (every observation seen: the decoder's
 own error), and the share of predicted paths that go through a wall (`wall_crossings`; real
-paths never do, which the script checks). A model that is
+paths never do, which the script checks), over the episode and within the achiever's
+imagination horizon. A model that is
 optimistic about long paths predicts successes the maze refuses. Reads the directory only.
 """
 
@@ -72,6 +73,7 @@ def main() -> None:
     envs = [make_run_env(cfg) for _ in range(len(cells))]
     episodes = goal_episodes(envs, agent, cells, np.random.default_rng(0))
     key = agent.wm.spec.kind
+    horizon = cfg.behavior.horizon  # the achiever's imagination
     # The posterior's first state is sampled, so the order of the calls matters: all the open-loop
     # predictions first (as before the posterior's error was reported), then the posteriors.
     preds = [open_loop(agent, ep, key, context=1)[:, :2].astype(np.float64) for ep in episodes]
@@ -88,6 +90,7 @@ def main() -> None:
                 "real": bool(enters_cell(maze, truth, cell)),
                 "imagined": bool(enters_cell(maze, pred, cell)),
                 "through_wall": wall_crossings(maze, pred) > 0,
+                "through_wall_early": wall_crossings(maze, pred[: horizon + 1]) > 0,
                 "error": np.linalg.norm(pred - truth, axis=-1),
                 "posterior_error": float(np.linalg.norm(posterior - truth, axis=-1).mean()),
             }
@@ -119,6 +122,10 @@ def main() -> None:
                 float(np.mean([r["posterior_error"] for r in results])), 3
             ),
             "predicted_paths_through_walls": round(float(through_wall.mean()), 3),
+            "imagination_horizon": horizon,
+            "predicted_paths_through_walls_within_it": round(
+                float(np.mean([r["through_wall_early"] for r in results])), 3
+            ),
             "predicted_successes_through_walls": (
                 round(float(through_wall[imagined].mean()), 3) if imagined.any() else None
             ),

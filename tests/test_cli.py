@@ -334,7 +334,8 @@ def test_open_loop_reach_covers_every_cell_once(trained_run):
         if x["real_failures_predicted_as_successes"] is not None:
             shares.append(x["real_failures_predicted_as_successes"])
         assert all(0 <= v <= 1 for v in shares) and x["final_position_error"] >= 0
-        assert 0 <= x["predicted_paths_through_walls"] <= 1 and x["posterior_position_error"] >= 0
+        walls = x["predicted_paths_through_walls"], x["predicted_paths_through_walls_within_it"]
+        assert 0 <= walls[1] <= walls[0] <= 1 and x["posterior_position_error"] >= 0
         assert set(x["position_error_by_horizon"]) <= {"1", "5", "10", "15", "25"}
 
 
