@@ -26,6 +26,8 @@ import numpy as np
 import torch
 from eval_distances import BAND, band_label, enters_cell
 
+from peg.agent import Agent
+from peg.config import Config
 from peg.envs.pointmaze import MazeLayout, bfs_distances, load_layout
 from peg.report.figures import open_loop
 from peg.report.reproduction import git_commit
@@ -61,19 +63,29 @@ def wall_crossings(maze: MazeLayout, path: np.ndarray) -> int:
     return crossings
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser()
-    parser.add_argument("ckpt_dir", type=Path)
-    ns = parser.parse_args()
-    cfg, agent, state = load_run(ns.ckpt_dir)
-    torch.manual_seed(0)  # the posterior is sampled while acting
+def real_episodes(
+    cfg: Config, agent: Agent
+) -> tuple[MazeLayout, np.ndarray, list[dict[str, np.ndarray]]]:
+    """The maze, its reachable cells (N, 2) and one deterministic achiever episode to each (torch
+    seeded with 0: the posterior is sampled while acting)."""
+    torch.manual_seed(0)
     maze = load_layout(cfg.pointmaze.layout)
-    dist = bfs_distances(maze, maze.start_cell)
     cells = np.argwhere(maze.reachable).astype(np.float32)
     envs = [make_run_env(cfg) for _ in range(len(cells))]
-    episodes = goal_episodes(envs, agent, cells, np.random.default_rng(0))
+    return maze, cells, goal_episodes(envs, agent, cells, np.random.default_rng(0))
+
+
+def band_lines(
+    agent: Agent,
+    maze: MazeLayout,
+    cells: np.ndarray,
+    episodes: list[dict[str, np.ndarray]],
+    horizon: int,
+) -> list[dict[str, object]]:
+    """The module's measures per band of maze distance, for `episodes` to `cells` predicted by
+    `agent`'s world model (`horizon`: the achiever's imagination)."""
     key = agent.wm.spec.kind
-    horizon = cfg.behavior.horizon  # the achiever's imagination
+    dist = bfs_distances(maze, maze.start_cell)
     # The posterior's first state is sampled, so the order of the calls matters: all the open-loop
     # predictions first (as before the posterior's error was reported), then the posteriors.
     preds = [open_loop(agent, ep, key, context=1)[:, :2].astype(np.float64) for ep in episodes]
@@ -95,7 +107,7 @@ def main() -> None:
                 "posterior_error": float(np.linalg.norm(posterior - truth, axis=-1).mean()),
             }
         )
-    commit = git_commit(Path(__file__).parent, ("src", "benchmarks"))
+    lines = []
     for band, results in sorted(rows.items()):
         real, imagined, through_wall = (
             np.array([r[k] for r in results]) for k in ("real", "imagined", "through_wall")
@@ -107,31 +119,43 @@ def main() -> None:
             for h in HORIZONS
             if any(len(e) > h for e in errors)
         }
-        line = {
-            "env_steps": int(state["counters"]["env_steps"]),
-            "cells_from_start": band_label(band),
-            "goals": len(results),
-            "real_success": round(float(real.mean()), 3),
-            "predicted_success": round(float(imagined.mean()), 3),
-            "real_failures_predicted_as_successes": (
-                round(float(imagined[failed].mean()), 3) if failed.any() else None
-            ),
-            "final_position_error": round(float(np.mean([e[-1] for e in errors])), 3),
-            "position_error_by_horizon": by_horizon,
-            "posterior_position_error": round(
-                float(np.mean([r["posterior_error"] for r in results])), 3
-            ),
-            "predicted_paths_through_walls": round(float(through_wall.mean()), 3),
-            "imagination_horizon": horizon,
-            "predicted_paths_through_walls_within_it": round(
-                float(np.mean([r["through_wall_early"] for r in results])), 3
-            ),
-            "predicted_successes_through_walls": (
-                round(float(through_wall[imagined].mean()), 3) if imagined.any() else None
-            ),
-            "commit": commit,
-        }
-        print(json.dumps(line))
+        lines.append(
+            {
+                "cells_from_start": band_label(band),
+                "goals": len(results),
+                "real_success": round(float(real.mean()), 3),
+                "predicted_success": round(float(imagined.mean()), 3),
+                "real_failures_predicted_as_successes": (
+                    round(float(imagined[failed].mean()), 3) if failed.any() else None
+                ),
+                "final_position_error": round(float(np.mean([e[-1] for e in errors])), 3),
+                "position_error_by_horizon": by_horizon,
+                "posterior_position_error": round(
+                    float(np.mean([r["posterior_error"] for r in results])), 3
+                ),
+                "predicted_paths_through_walls": round(float(through_wall.mean()), 3),
+                "imagination_horizon": horizon,
+                "predicted_paths_through_walls_within_it": round(
+                    float(np.mean([r["through_wall_early"] for r in results])), 3
+                ),
+                "predicted_successes_through_walls": (
+                    round(float(through_wall[imagined].mean()), 3) if imagined.any() else None
+                ),
+            }
+        )
+    return lines
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("ckpt_dir", type=Path)
+    ns = parser.parse_args()
+    cfg, agent, state = load_run(ns.ckpt_dir)
+    maze, cells, episodes = real_episodes(cfg, agent)
+    commit = git_commit(Path(__file__).parent, ("src", "benchmarks"))
+    steps = int(state["counters"]["env_steps"])
+    for line in band_lines(agent, maze, cells, episodes, cfg.behavior.horizon):
+        print(json.dumps({"env_steps": steps, **line, "commit": commit}))
 
 
 if __name__ == "__main__":

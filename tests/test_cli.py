@@ -339,6 +339,48 @@ def test_open_loop_reach_covers_every_cell_once(trained_run):
         assert set(x["position_error_by_horizon"]) <= {"1", "5", "10", "15", "25"}
 
 
+WORLD_MODEL_WHATIF = FITNESS_MAP.with_name("world_model_whatif.py")
+
+
+@pytest.mark.slow
+def test_world_model_whatif_trains_copies_on_fixed_episodes(trained_run):
+    """benchmarks/world_model_whatif.py on a real run: every arm starts from the checkpoint's
+    own model (identical 0-update lines), the episodes it predicts stay fixed, the copies learn
+    (losses reported) and the run directory stays as it was; a malformed arm is refused."""
+    logdir, *_ = trained_run
+    before = {p: p.read_bytes() for p in sorted(logdir.rglob("*")) if p.is_file()}
+    whatif = [sys.executable, str(WORLD_MODEL_WHATIF), str(logdir), "--replay", str(logdir)]
+    out = subprocess.run(
+        [*whatif, "--arms", "2x1", "3x2", "--updates", "2", "--report-every", "1"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert out.returncode == 0, out.stderr
+    lines = [json.loads(line) for line in out.stdout.splitlines()]
+    assert [(x["arm"], x["updates"]) for x in lines] == [
+        (name, step) for name in ("2x1", "3x2") for step in (0, 1, 2)
+    ]
+    skip = ("arm", "cpu_s_per_update", "wm/loss", "wm/recon", "wm/kl")
+    assert {k: v for k, v in lines[0].items() if k not in skip} == {
+        k: v for k, v in lines[3].items() if k not in skip
+    }
+    assert len({json.dumps(x["real_success_by_band"]) for x in lines}) == 1
+    for x in lines:
+        walls = x["paths_through_walls_within_horizon"], x["paths_through_walls"]
+        assert 0 <= walls[0] <= walls[1] <= 1
+        if x["updates"]:
+            assert x["wm/loss"] > 0 and x["cpu_s_per_update"] > 0
+        else:
+            assert x["wm/loss"] is None and x["cpu_s_per_update"] is None
+    after = {p: p.read_bytes() for p in sorted(logdir.rglob("*")) if p.is_file()}
+    assert after == before, "the what-if wrote into the run directory"
+
+    refused = subprocess.run([*whatif, "--arms", "0x1"], capture_output=True, text=True)
+    assert refused.returncode == 2 and "'0x1'" in refused.stderr.strip().splitlines()[-1]
+    assert "Traceback" not in refused.stderr
+
+
 def test_wall_crossings_count_a_path_through_a_wall_not_noise_along_it(monkeypatch):
     """Known answers on the shipped maze: a random-action path of the real dynamics never goes
     through a wall; a path jumping across a blocked boundary does once it is deep in the far

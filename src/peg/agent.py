@@ -60,22 +60,25 @@ class Agent(nn.Module):
     # ----------------------------------------------------------------------------- training
     def train_step(self, batch: dict[str, torch.Tensor]) -> dict[str, float]:
         """One update: world model, achiever + temporal distance, ensemble, explorer."""
-        with self.autocast():
-            wm_loss, post, wm_metrics = self.wm.loss(batch)
-        wm_ok = optimizer_step(wm_loss, self.wm_opt, self.wm.parameters(), self.cfg.model.grad_clip)
-
-        post = post.detach()
+        post, metrics = self.world_model_step(batch)
         start, goals, sequence = self.achiever_inputs(
             post, batch["obs"], self.cfg.behavior.imagine_starts
         )
         with self.autocast():
-            metrics = dict(wm_metrics)
             metrics.update(self.achiever.train_step(self.wm, start, goals, sequence))
             metrics.update(self.explorer.disagreement.update(post, batch["action"]))
             metrics.update(self.explorer.train_step(self.wm, start))
-        metrics["wm/loss"] = wm_loss.detach()
-        metrics["wm/skipped"] = (~wm_ok).float()
         return _as_floats(metrics)
+
+    def world_model_step(
+        self, batch: dict[str, torch.Tensor]
+    ) -> tuple[State, dict[str, torch.Tensor]]:
+        """One world-model update on `batch`: the batch's posterior (detached) and the losses."""
+        with self.autocast():
+            wm_loss, post, wm_metrics = self.wm.loss(batch)
+        wm_ok = optimizer_step(wm_loss, self.wm_opt, self.wm.parameters(), self.cfg.model.grad_clip)
+        metrics = {**wm_metrics, "wm/loss": wm_loss.detach(), "wm/skipped": (~wm_ok).float()}
+        return post.detach(), metrics
 
     def achiever_inputs(
         self, post: State, obs: torch.Tensor, starts: int

@@ -1,0 +1,127 @@
+"""Would more world-model training stop imagination going through walls? A what-if on a kept
+checkpoint of a Point Maze run.
+
+    python benchmarks/world_model_whatif.py CKPT_DIR --replay RUN_DIR [--arms 16x1 45x2]
+        [--updates 1000] [--report-every 250] [--seed 0]
+
+The checkpoint's achiever acts once: one deterministic episode to every cell of the maze
+(`open_loop_reach.real_episodes`). Each `--arms` entry BxK trains a copy of the run's world model
+(and its optimizer's state) with `Agent.world_model_step`, K steps of B uniform 50-step
+sequences of the run's replay up to the checkpoint per update: `16x1` is the `cpu` preset's
+update, `45x2` the original's (a uniform and a recent batch of 45; its recent batch is a second
+uniform one on Point Maze). Every arm draws the same sequences in the same order. Before the
+first update and every `--report-every` updates, one JSON line: how the copy predicts those
+fixed episodes open loop from their first observation (`open_loop_reach.band_lines`): the share
+of predicted paths that go through a wall within the achiever's imagination horizon and over
+the episode, the position error at that horizon per band of maze distance, the predicted and
+real success, the posterior's error; and the world-model losses since the last line and the CPU
+seconds per update. Reads the directories only.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import re
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from fitness_map import load_probe
+from open_loop_reach import band_lines, real_episodes
+
+from peg.replay import Replay
+from peg.report.reproduction import git_commit
+from peg.run.trainer import to_batch
+
+
+def arm(text: str) -> tuple[int, int]:
+    """(sequences per batch, batches per update) from 'BxK'; argparse's error otherwise."""
+    if not (match := re.fullmatch(r"(\d+)x(\d+)", text)) or 0 in (int(match[1]), int(match[2])):
+        raise argparse.ArgumentTypeError(f"{text!r}: give BATCHxSTEPS, e.g. 16x1 or 45x2")
+    return int(match[1]), int(match[2])
+
+
+def pooled(lines: list[dict], key: str) -> float:
+    """The per-goal mean of `key` over the bands of `band_lines`."""
+    return sum(float(x[key]) * x["goals"] for x in lines) / sum(x["goals"] for x in lines)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("ckpt_dir", type=Path)
+    parser.add_argument("--replay", type=Path, required=True, help="the run whose replay to use")
+    parser.add_argument("--arms", type=arm, nargs="+", default=[(16, 1), (45, 2)])
+    parser.add_argument("--updates", type=int, default=1000)
+    parser.add_argument("--report-every", type=int, default=250)
+    parser.add_argument("--seed", type=int, default=0)
+    ns = parser.parse_args()
+    for flag in ("updates", "report_every"):
+        if getattr(ns, flag) < 1:
+            parser.error(f"--{flag.replace('_', '-')} {getattr(ns, flag)}: give at least 1")
+    try:
+        probe = load_probe(ns.ckpt_dir, ns.replay, ns.seed)
+    except ValueError as e:
+        parser.error(str(e))
+    run_agent, cfg = probe.agent, probe.cfg
+    maze, cells, episodes = real_episodes(cfg, run_agent)
+    replay = Replay(cfg.replay_capacity)
+    for episode in probe.episodes:
+        replay.add(episode)
+    key, horizon = run_agent.wm.spec.kind, cfg.behavior.horizon
+    commit = git_commit(Path(__file__).parent, ("src", "benchmarks"))
+
+    def report(agent, name: str, updates: int, losses: dict[str, list[float]], cpu_s: float):
+        torch.manual_seed(ns.seed)  # the same posterior samples at every report
+        lines = band_lines(agent, maze, cells, episodes, horizon)
+        bands = {x["cells_from_start"]: x for x in lines}
+        line = {
+            "ckpt_dir": str(ns.ckpt_dir),
+            "env_steps": probe.steps,
+            "arm": name,
+            "updates": updates,
+            "imagination_horizon": horizon,
+            "paths_through_walls_within_horizon": round(
+                pooled(lines, "predicted_paths_through_walls_within_it"), 3
+            ),
+            "paths_through_walls": round(pooled(lines, "predicted_paths_through_walls"), 3),
+            "through_walls_within_horizon_by_band": {
+                b: x["predicted_paths_through_walls_within_it"] for b, x in bands.items()
+            },
+            "error_at_horizon_by_band": {
+                b: x["position_error_by_horizon"].get(str(horizon)) for b, x in bands.items()
+            },
+            "predicted_success_by_band": {b: x["predicted_success"] for b, x in bands.items()},
+            "real_success_by_band": {b: x["real_success"] for b, x in bands.items()},
+            "posterior_position_error": round(pooled(lines, "posterior_position_error"), 3),
+            **{k: round(float(np.mean(v)), 4) if v else None for k, v in losses.items()},
+            "cpu_s_per_update": round(cpu_s, 3) if updates else None,
+            "commit": commit,
+        }
+        print(json.dumps(line), flush=True)
+
+    for batch, steps in ns.arms:
+        rng = np.random.default_rng(ns.seed)  # every arm draws the same sequences
+        torch.manual_seed(ns.seed)
+        agent = copy.deepcopy(run_agent)  # the optimizer's state too, on the copy's parameters
+        name = f"{batch}x{steps}"
+        losses: dict[str, list[float]] = {"wm/loss": [], "wm/recon": [], "wm/kl": []}
+        report(agent, name, 0, losses, 0.0)
+        clock = time.process_time()
+        for update in range(1, ns.updates + 1):
+            for _ in range(steps):
+                sample = replay.sample(batch, cfg.seq_len, rng=rng)
+                _, metrics = agent.world_model_step(to_batch(sample, key, agent.device))
+                for k, v in losses.items():
+                    v.append(float(metrics[k]))
+            if update % ns.report_every == 0 or update == ns.updates:
+                cpu_s = (time.process_time() - clock) * steps / len(losses["wm/loss"])
+                report(agent, name, update, losses, cpu_s)
+                losses = {k: [] for k in losses}
+                clock = time.process_time()
+
+
+if __name__ == "__main__":
+    main()
