@@ -10,8 +10,10 @@ each run's reach (DIR/NAME/rings_STEPS.jsonl). In a second block, from the fitne
 each kept milestone of each run (DIR/NAME/fitness_STEPS.json, `benchmarks/fitness_map.py`): what
 PEG's goal fitness rewards, and where the achiever's imagined rollouts end with the explorer's
 intrinsic reward on their states. In a third, success by maze distance from the start, real
-(the reach measure) and imagined (the probe). The tables replace the page's three generated
-blocks; `scripts/campaign.sh save` runs it.
+(the reach measure) and imagined (the probe). In a fourth, how each kept milestone's world model
+predicts the achiever's real episodes open loop (DIR/NAME/open_loop_reach_STEPS.jsonl): through
+walls or not. The tables replace the page's four generated blocks; `scripts/campaign.sh save`
+runs it.
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ from peg.report.reproduction import milestones, paper_at, read_rows, run_identit
 COMMAND = "benchmarks/campaign_table.py"
 FITNESS_BLOCK = f"{COMMAND}, PEG fitness"
 DISTANCE_BLOCK = f"{COMMAND}, by distance"
+WORLD_MODEL_BLOCK = f"{COMMAND}, world model"
 
 
 def campaign_runs(folder: Path) -> list[Path]:
@@ -83,22 +86,30 @@ def table(folder: Path, csv_rows: list[dict[str, str]]) -> str:
     return markdown(head, rows)
 
 
+def milestone_files(folder: Path, prefix: str, suffix: str) -> list[tuple[int, Path, Path]]:
+    """(milestone M, run, file) for each run's file PREFIX_M.SUFFIX in `folder`, by milestone and
+    PEG first."""
+    found = [
+        (int(path.name.removeprefix(f"{prefix}_").removesuffix(f".{suffix}")), run, path)
+        for run in campaign_runs(folder)
+        for path in run.glob(f"{prefix}_*.{suffix}")
+    ]
+    return sorted(found, key=lambda x: (x[0], "-peg-" not in x[1].name))
+
+
+def row_label(run: Path, milestone: int, env_steps: int) -> str:
+    """'peg-s0, 100,000 (101,400)': the run, the milestone and the checkpoint's env steps."""
+    return f"{run.name.removeprefix('pointmaze-')}, {milestone:,} ({env_steps:,})"
+
+
 def fitness_probes(folder: Path) -> list[tuple[str, dict, Path]]:
     """The fitness probes kept in `folder`, by milestone and PEG first: (row label, probe, the
     milestone's reach measure rings_M.jsonl beside it)."""
-    probes = [
-        (int(path.stem.removeprefix("fitness_")), run, json.loads(path.read_text()))
-        for run in campaign_runs(folder)
-        for path in run.glob("fitness_*.json")
-    ]
-    return [
-        (
-            f"{run.name.removeprefix('pointmaze-')}, {m:,} ({p['env_steps']:,})",
-            p,
-            run / f"rings_{m}.jsonl",
-        )
-        for m, run, p in sorted(probes, key=lambda x: (x[0], "-peg-" not in x[1].name))
-    ]
+    probes = []
+    for m, run, path in milestone_files(folder, "fitness", "json"):
+        probe = json.loads(path.read_text())
+        probes.append((row_label(run, m, probe["env_steps"]), probe, run / f"rings_{m}.jsonl"))
+    return probes
 
 
 def markdown(head: list[str], rows: list[list[str]]) -> str:
@@ -225,6 +236,38 @@ def distance_table(folder: Path) -> str:
     return markdown(head, rows)
 
 
+def world_model_table(folder: Path) -> str:
+    """How each kept milestone's world model predicts the achiever's real episodes open loop
+    (DIR/NAME/open_loop_reach_M.jsonl, `benchmarks/open_loop_reach.py`): the share of predicted
+    paths that go through a wall within the imagination horizon, over every cell and per band of
+    maze distance beside the mean position error at that horizon (cells; "-": no episode of the
+    band lasts that long), and the posterior's mean error (the decoder's)."""
+    tables = [
+        (m, run, [json.loads(x) for x in path.read_text().splitlines()])
+        for m, run, path in milestone_files(folder, "open_loop_reach", "jsonl")
+    ]
+    horizon = tables[0][2][0]["imagination_horizon"]
+    head = ["run, milestone (checkpoint)", "every cell"]
+    head += [f"{x['cells_from_start']} cells" for x in tables[0][2]]
+    head.append("decoder error")
+    rows = []
+    for m, run, lines in tables:
+        goals = sum(x["goals"] for x in lines)
+
+        def pooled(key: str, lines: list[dict] = lines, goals: int = goals) -> float:
+            return sum(x[key] * x["goals"] for x in lines) / goals
+
+        row = [row_label(run, m, lines[0]["env_steps"])]
+        row.append(f"{pooled('predicted_paths_through_walls_within_it'):.2f}")
+        for x in lines:
+            error = x["position_error_by_horizon"].get(str(horizon))
+            shown = "-" if error is None else f"{error:.2f}"
+            row.append(f"{x['predicted_paths_through_walls_within_it']:.2f} / {shown}")
+        row.append(f"{pooled('posterior_position_error'):.2f}")
+        rows.append(row)
+    return markdown(head, rows)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("dir", type=Path)
@@ -234,6 +277,7 @@ def main() -> None:
     ns.page.write_text(replace_block(ns.page, table(ns.dir, read_rows(ns.csv)), COMMAND))
     ns.page.write_text(replace_block(ns.page, fitness_table(ns.dir), FITNESS_BLOCK))
     ns.page.write_text(replace_block(ns.page, distance_table(ns.dir), DISTANCE_BLOCK))
+    ns.page.write_text(replace_block(ns.page, world_model_table(ns.dir), WORLD_MODEL_BLOCK))
 
 
 if __name__ == "__main__":

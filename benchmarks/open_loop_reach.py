@@ -3,17 +3,17 @@
     python benchmarks/open_loop_reach.py CKPT_DIR
 
 For every cell of the maze as a goal, one deterministic achiever episode in the real maze (as
-`eval_distances.py --rings` runs them), then the world model's open-loop prediction of
-the same episode from its first observation with its actions (`report.figures.open_loop`: the
-prior's mean, no sampling). One JSON line per band of `eval_distances.BAND` cells of maze
-distance from the start: the share of real episodes that enter the goal's cell, the share of
-predicted paths that do, the share of real failures the model predicts as successes, the mean
-distance between the real and the predicted position after `HORIZONS` steps open loop and at the
-episode's last step, the same distance for the posterior (every observation seen: the decoder's
-own error), and the share of predicted paths that go through a wall (`wall_crossings`; real
-paths never do, which the script checks), over the episode and within the achiever's
-imagination horizon. A model that is
-optimistic about long paths predicts successes the maze refuses. Reads the directory only.
+`eval_distances.py --rings` runs them), then the world model's open-loop prediction of the same
+episode from its first observation with its actions (`report.figures.open_loop`: the prior's
+mean after the first observation's sampled posterior). One JSON line per band of
+`eval_distances.BAND` cells of maze distance from the start: the share of real episodes that
+enter the goal's cell, the share of predicted paths that do, the share of real failures the
+model predicts as successes, the mean distance between the real and the predicted position after
+`HORIZONS` steps open loop and at the episode's last step, the same distance for the posterior
+(every observation seen: the decoder's own error), and the share of predicted paths that go
+through a wall (`cell_changes_through_walls`; real paths never do, which the script checks),
+over the episode and within the achiever's imagination horizon. A model that is optimistic about
+long paths predicts successes the maze refuses. Reads the directory only.
 """
 
 from __future__ import annotations
@@ -43,11 +43,13 @@ INSIDE = 0.2
 about 0.1 (the 1-step error), and real paths slide along walls."""
 
 
-def wall_crossings(maze: MazeLayout, path: np.ndarray) -> int:
+def cell_changes_through_walls(maze: MazeLayout, path: np.ndarray) -> int:
     """How often positions `path` (T, 2) go through a wall. The path's cell follows it while each
     change is one the maze allows (the new cell's maze distance from the old equals their distance
     on the grid); a change through a wall counts, and moves the cell, once the path is `INSIDE`
-    deep in the new cell, so noise along a wall does not count."""
+    deep in the new cell, so noise along a wall does not count. Unlike the per-move check of
+    `fitness_map.wall_crossings` (both ends of one move clear of the wall), it also counts a path
+    that drifts through a wall in small moves or jumps across it."""
     cells = maze.cell_of(path)
     deep = (np.abs(path - cells) <= 0.5 - INSIDE).all(-1)
     crossings, current = 0, tuple(cells[0])
@@ -95,14 +97,14 @@ def band_lines(
     rows: dict[int, list[dict]] = {}
     for cell, ep, pred, posterior in zip(cells, episodes, preds, posteriors, strict=True):
         truth = ep["state"][:, :2].astype(np.float64)
-        if wall_crossings(maze, truth):
+        if cell_changes_through_walls(maze, truth):
             raise SystemExit(f"a real episode toward {cell} went through a wall")
         rows.setdefault(int(dist[int(cell[0]), int(cell[1])]) // BAND, []).append(
             {
                 "real": bool(enters_cell(maze, truth, cell)),
                 "imagined": bool(enters_cell(maze, pred, cell)),
-                "through_wall": wall_crossings(maze, pred) > 0,
-                "through_wall_early": wall_crossings(maze, pred[: horizon + 1]) > 0,
+                "through_wall": cell_changes_through_walls(maze, pred) > 0,
+                "through_wall_early": cell_changes_through_walls(maze, pred[: horizon + 1]) > 0,
                 "error": np.linalg.norm(pred - truth, axis=-1),
                 "posterior_error": float(np.linalg.norm(posterior - truth, axis=-1).mean()),
             }

@@ -6,7 +6,8 @@
 #                                 the status
 #   scripts/campaign.sh status    only print the status
 #   scripts/campaign.sh save      copy what the results need (config.yaml, metrics.jsonl, logs,
-#                                 the reach and the PEG fitness map at each milestone) to
+#                                 the reach, the PEG fitness map and the open-loop measure at
+#                                 each milestone) to
 #                                 docs/results/raw/issue24-campaign/ with coverage, goal maps and
 #                                 the stop rule's table, and redraw
 #                                 the results index and the reproduction figure, for committing
@@ -37,6 +38,17 @@ running() {  # the pid of the peg train holding logdir $1's run lock, if any
 print(lock_holder(sys.argv[1]) or "")' "$1"
 }
 
+probe_once() {  # $1: the output file, written once (a kept checkpoint does not change); then
+  # the benchmark and its arguments
+  local out="$1"; shift
+  [ -f "$out" ] && return 0
+  if OMP_NUM_THREADS=1 nice -n 19 .venv/bin/python "$@" >"$out.part"; then
+    mv "$out.part" "$out"
+  else
+    rm -f "$out.part"; echo "campaign.sh: $1 on ${2:-} failed" >&2
+  fi
+}
+
 if [ "${1:-}" = "save" ]; then
   SAVE=docs/results/raw/issue24-campaign
   for entry in "${CAMPAIGN[@]}"; do
@@ -49,16 +61,13 @@ if [ "${1:-}" = "save" ]; then
       [ -f "$rings" ] || continue
       step="${rings%/rings.jsonl}"; cp "$rings" "$SAVE/$name/rings_${step##*-}.jsonl"
     done
-    for kept in "${RUNS}-milestones/$name"-*/checkpoints; do  # what PEG's fitness rewards there
+    for kept in "${RUNS}-milestones/$name"-*/checkpoints; do
       [ -d "$kept" ] || continue
-      kept="${kept%/checkpoints}"; out="$SAVE/$name/fitness_${kept##*-}"
-      [ -f "$out.json" ] && continue  # probed once; the checkpoint does not change
-      if OMP_NUM_THREADS=1 nice -n 19 .venv/bin/python benchmarks/fitness_map.py "$kept" \
-        --replay "$dir" --out "$out.png" >"$out.json.part"; then
-        mv "$out.json.part" "$out.json"
-      else
-        rm -f "$out.json.part"; echo "campaign.sh: the fitness probe of $kept failed" >&2
-      fi
+      kept="${kept%/checkpoints}"; step="${kept##*-}"
+      # What PEG's fitness rewards there, and how its world model predicts the real episodes.
+      probe_once "$SAVE/$name/fitness_$step.json" benchmarks/fitness_map.py "$kept" \
+        --replay "$dir" --out "$SAVE/$name/fitness_$step.png"
+      probe_once "$SAVE/$name/open_loop_reach_$step.jsonl" benchmarks/open_loop_reach.py "$kept"
     done
   done
   [ -f "$RUNS/reproduction_watch.log" ] && cp "$RUNS/reproduction_watch.log" "$SAVE/"

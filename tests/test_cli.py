@@ -388,7 +388,7 @@ def test_wall_crossings_count_a_path_through_a_wall_not_noise_along_it(monkeypat
     from peg.envs.pointmaze import PointMazeCore, bfs_distances, load_layout
 
     monkeypatch.syspath_prepend(str(OPEN_LOOP_REACH.parent))
-    from open_loop_reach import wall_crossings
+    from open_loop_reach import cell_changes_through_walls
 
     maze = load_layout()
     core, rng = PointMazeCore(maze), np.random.default_rng(0)
@@ -399,7 +399,7 @@ def test_wall_crossings_count_a_path_through_a_wall_not_noise_along_it(monkeypat
         paths.append(pos)
     paths = np.stack(paths, 1)
     assert len({tuple(c) for c in maze.cell_of(paths).reshape(-1, 2)}) > 20  # it went places
-    assert all(wall_crossings(maze, path) == 0 for path in paths)
+    assert all(cell_changes_through_walls(maze, path) == 0 for path in paths)
 
     # A blocked boundary between two neighbouring open cells: x = i - 0.5 in row y.
     i, y = next(
@@ -409,9 +409,9 @@ def test_wall_crossings_count_a_path_through_a_wall_not_noise_along_it(monkeypat
     )
     left, right = np.array([i - 1.0, y]), np.array([i, y], float)
     jitter = np.array([left, [i - 0.45, y], [i - 0.55, y], [i - 0.45, y], left])
-    assert wall_crossings(maze, jitter) == 0
-    assert wall_crossings(maze, np.array([left, [i - 0.45, y], right])) == 1
-    assert wall_crossings(maze, np.array([left, right, left])) == 2
+    assert cell_changes_through_walls(maze, jitter) == 0
+    assert cell_changes_through_walls(maze, np.array([left, [i - 0.45, y], right])) == 1
+    assert cell_changes_through_walls(maze, np.array([left, right, left])) == 2
 
 
 def load_fitness_map(monkeypatch):
@@ -501,7 +501,7 @@ def test_fitness_map_measures_have_known_answers(monkeypatch):
             ],
             1,
         )
-        through, jumped = probe.wall_crossings(core, maze, paths)
+        through, jumped = probe.cell_changes_through_walls(core, maze, paths)
         assert through[0].tolist() == [True, False, False, False], axis
         assert jumped[0].tolist() == [False, False, False, True], axis
 

@@ -205,6 +205,42 @@ def test_distance_table_bands_real_and_imagined_success_by_maze_distance(tmp_pat
     assert all(cell.strip(" |").startswith("0.00 / 0.00 / ") for cell in row.split(" | ")[2:])
 
 
+def test_world_model_table_pools_walls_over_cells_and_shows_each_band(tmp_path, monkeypatch):
+    """Known answer: the share through walls over every cell weighted by the bands' goals, each
+    band's share beside its error at the imagination horizon ('-' where none lasts that long),
+    rows by milestone with PEG first."""
+    monkeypatch.syspath_prepend(str(ROOT / "benchmarks"))
+    import campaign_table
+
+    def band(label, goals, walls, error, posterior):
+        return {
+            "env_steps": 52_000,
+            "cells_from_start": label,
+            "goals": goals,
+            "imagination_horizon": 15,
+            "predicted_paths_through_walls_within_it": walls,
+            "position_error_by_horizon": {"1": 0.1} | ({"15": error} if error else {}),
+            "posterior_position_error": posterior,
+        }
+
+    for name in ("pointmaze-novelty-s0", "pointmaze-peg-s0"):
+        run = tmp_path / name
+        run.mkdir()
+        (run / "config.yaml").write_text("env: pointmaze\n")
+        lines = [band("0-2", 1, 0.0, None, 0.1), band("3-5", 3, 0.5, 1.25, 0.3)]
+        (run / "open_loop_reach_50000.jsonl").write_text("\n".join(map(json.dumps, lines)))
+    head, _, peg, novelty = campaign_table.world_model_table(tmp_path).splitlines()
+    assert head.split(" | ")[1:] == ["every cell", "0-2 cells", "3-5 cells", "decoder error |"]
+    assert peg.split(" | ") == [
+        "| peg-s0, 50,000 (52,000)",
+        f"{1.5 / 4:.2f}",
+        "0.00 / -",
+        "0.50 / 1.25",
+        "0.25 |",
+    ]
+    assert novelty.startswith("| novelty-s0, 50,000 (52,000) | ")
+
+
 def test_readme_table_is_each_milestone_of_reproduction_csv_beside_the_published_curves(tmp_path):
     """Known answer: our rows go to the milestone they were measured past (the first there),
     one column per method and seed, PEG first; the paper's values at the milestone beside them."""
