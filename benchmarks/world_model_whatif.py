@@ -2,14 +2,16 @@
 checkpoint of a Point Maze run.
 
     python benchmarks/world_model_whatif.py CKPT_DIR --replay RUN_DIR [--arms 16x1 45x2]
-        [--updates 1000] [--report-every 250] [--seed 0]
+        [--updates 1000] [--report-every 250] [--free-nats F] [--seed 0]
 
 The checkpoint's achiever acts once: one deterministic episode to every cell of the maze
 (`open_loop_reach.real_episodes`). Each `--arms` entry BxK trains a copy of the run's world model
 (and its optimizer's state) with `Agent.world_model_step`, K steps of B uniform 50-step
 sequences of the run's replay up to the checkpoint per update: `16x1` is the `cpu` preset's
 update, `45x2` the original's (a uniform and a recent batch of 45; its recent batch is a second
-uniform one on Point Maze). Every arm draws the same sequences in the same order. Before the
+uniform one on Point Maze). `--free-nats` trains the copies with that KL floor instead of the
+run's (below it the batch's mean KL gives the prior no gradient). Every arm draws the same
+sequences in the same order. Before the
 first update and every `--report-every` updates, one JSON line: how the copy predicts those
 fixed episodes open loop from their first observation (`open_loop_reach.band_lines`): the share
 of predicted paths that go through a wall within the achiever's imagination horizon and over
@@ -22,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import copy
+import dataclasses
 import json
 import re
 import time
@@ -56,6 +59,9 @@ def main() -> None:
     parser.add_argument("--arms", type=arm, nargs="+", default=[(16, 1), (45, 2)])
     parser.add_argument("--updates", type=int, default=1000)
     parser.add_argument("--report-every", type=int, default=250)
+    parser.add_argument(
+        "--free-nats", type=float, help="the copies' KL free nats (default: the run's)"
+    )
     parser.add_argument("--seed", type=int, default=0)
     ns = parser.parse_args()
     for flag in ("updates", "report_every"):
@@ -96,6 +102,7 @@ def main() -> None:
             "predicted_success_by_band": {b: x["predicted_success"] for b, x in bands.items()},
             "real_success_by_band": {b: x["real_success"] for b, x in bands.items()},
             "posterior_position_error": round(pooled(lines, "posterior_position_error"), 3),
+            "free_nats": agent.wm.cfg.free_nats,
             **{k: round(float(np.mean(v)), 4) if v else None for k, v in losses.items()},
             "cpu_s_per_update": round(cpu_s, 3) if updates else None,
             "commit": commit,
@@ -106,6 +113,8 @@ def main() -> None:
         rng = np.random.default_rng(ns.seed)  # every arm draws the same sequences
         torch.manual_seed(ns.seed)
         agent = copy.deepcopy(run_agent)  # the optimizer's state too, on the copy's parameters
+        if ns.free_nats is not None:
+            agent.wm.cfg = dataclasses.replace(agent.wm.cfg, free_nats=ns.free_nats)
         name = f"{batch}x{steps}"
         losses: dict[str, list[float]] = {"wm/loss": [], "wm/recon": [], "wm/kl": []}
         report(agent, name, 0, losses, 0.0)

@@ -340,6 +340,7 @@ def test_open_loop_reach_covers_every_cell_once(trained_run):
 
 
 WORLD_MODEL_WHATIF = FITNESS_MAP.with_name("world_model_whatif.py")
+FREE_NATS = ("--free-nats", "0.5")
 
 
 @pytest.mark.slow
@@ -351,7 +352,7 @@ def test_world_model_whatif_trains_copies_on_fixed_episodes(trained_run):
     before = {p: p.read_bytes() for p in sorted(logdir.rglob("*")) if p.is_file()}
     whatif = [sys.executable, str(WORLD_MODEL_WHATIF), str(logdir), "--replay", str(logdir)]
     out = subprocess.run(
-        [*whatif, "--arms", "2x1", "3x2", "--updates", "2", "--report-every", "1"],
+        [*whatif, "--arms", "2x1", "3x2", "--updates", "2", "--report-every", "1", *FREE_NATS],
         capture_output=True,
         text=True,
         timeout=600,
@@ -366,6 +367,7 @@ def test_world_model_whatif_trains_copies_on_fixed_episodes(trained_run):
         k: v for k, v in lines[3].items() if k not in skip
     }
     assert len({json.dumps(x["real_success_by_band"]) for x in lines}) == 1
+    assert {x["free_nats"] for x in lines} == {0.5}  # as asked, not the run's
     for x in lines:
         walls = x["paths_through_walls_within_horizon"], x["paths_through_walls"]
         assert 0 <= walls[0] <= walls[1] <= 1
