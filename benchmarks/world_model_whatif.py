@@ -2,22 +2,24 @@
 checkpoint of a Point Maze run.
 
     python benchmarks/world_model_whatif.py CKPT_DIR --replay RUN_DIR [--arms 16x1 45x2]
-        [--updates 1000] [--report-every 250] [--free-nats F] [--seed 0]
+        [--updates 1000] [--report-every 250] [--free-nats F] [--fresh {run,paper}] [--seed 0]
 
 The checkpoint's achiever acts once: one deterministic episode to every cell of the maze
-(`open_loop_reach.real_episodes`). Each `--arms` entry BxK trains a copy of the run's world model
-(and its optimizer's state) with `Agent.world_model_step`, K steps of B uniform 50-step
+(`open_loop_reach.real_episodes`). Each `--arms` entry BxK trains a copy of the run's world
+model (and its optimizer's state) with `Agent.world_model_step`, K steps of B uniform 50-step
 sequences of the run's replay up to the checkpoint per update: `16x1` is the `cpu` preset's
 update, `45x2` the original's (a uniform and a recent batch of 45; its recent batch is a second
 uniform one on Point Maze). `--free-nats` trains the copies with that KL floor instead of the
-run's (below it the batch's mean KL gives the prior no gradient). Every arm draws the same
-sequences in the same order. Before the
-first update and every `--report-every` updates, one JSON line: how the copy predicts those
-fixed episodes open loop from their first observation (`open_loop_reach.band_lines`): the share
-of predicted paths that go through a wall within the achiever's imagination horizon and over
-the episode, the position error at that horizon per band of maze distance, the predicted and
-real success, the posterior's error; and the world-model losses since the last line and the CPU
-seconds per update. Reads the directories only.
+run's (below it the batch's mean KL gives the prior no gradient). `--fresh` starts each copy
+from fresh weights instead, of the run's sizes or of the original's (deterministic 200,
+stochastic 50, hidden 200, MLPs of 400 units), to compare model sizes at equal updates. Every
+arm draws the same sequences in the same order. Before the first update and every
+`--report-every` updates, one JSON line: how the copy predicts those fixed episodes open loop
+from their first observation (`open_loop_reach.band_lines`): the share of predicted paths that
+go through a wall within the achiever's imagination horizon and over the episode, the position
+error at that horizon per band of maze distance, the predicted and real success, the posterior's
+error; and the world-model losses since the last line and the CPU seconds per update. Reads the
+directories only.
 """
 
 from __future__ import annotations
@@ -35,6 +37,8 @@ import torch
 from fitness_map import load_probe
 from open_loop_reach import band_lines, real_episodes
 
+from peg.agent import Agent
+from peg.config import ModelConfig
 from peg.replay import Replay
 from peg.report.reproduction import git_commit
 from peg.run.trainer import to_batch
@@ -52,6 +56,19 @@ def pooled(lines: list[dict], key: str) -> float:
     return sum(float(x[key]) * x["goals"] for x in lines) / sum(x["goals"] for x in lines)
 
 
+SIZES = ("deter", "stoch", "hidden", "units")
+"""The world model's sizes that the original's and the `cpu` preset's differ in."""
+
+
+def fresh_agent(run_agent: Agent, sizes: str) -> Agent:
+    """A freshly initialised agent beside `run_agent` (torch's seed as set): its world model of
+    the run's sizes ("run") or of the original's ("paper", `ModelConfig`'s defaults)."""
+    cfg = run_agent.cfg
+    model = cfg.model if sizes == "run" else ModelConfig()
+    cfg = dataclasses.replace(cfg, model=model)
+    return Agent(run_agent.spec, cfg, run_agent.device, run_agent.precision)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("ckpt_dir", type=Path)
@@ -61,6 +78,11 @@ def main() -> None:
     parser.add_argument("--report-every", type=int, default=250)
     parser.add_argument(
         "--free-nats", type=float, help="the copies' KL free nats (default: the run's)"
+    )
+    parser.add_argument(
+        "--fresh",
+        choices=("run", "paper"),
+        help="start each copy from fresh weights: of the run's sizes or of the original's",
     )
     parser.add_argument("--seed", type=int, default=0)
     ns = parser.parse_args()
@@ -103,6 +125,8 @@ def main() -> None:
             "real_success_by_band": {b: x["real_success"] for b, x in bands.items()},
             "posterior_position_error": round(pooled(lines, "posterior_position_error"), 3),
             "free_nats": agent.wm.cfg.free_nats,
+            "world_model": "checkpoint" if ns.fresh is None else f"fresh, {ns.fresh} sizes",
+            "model_sizes": {k: getattr(agent.wm.cfg, k) for k in SIZES},
             **{k: round(float(np.mean(v)), 4) if v else None for k, v in losses.items()},
             "cpu_s_per_update": round(cpu_s, 3) if updates else None,
             "commit": commit,
@@ -112,7 +136,7 @@ def main() -> None:
     for batch, steps in ns.arms:
         rng = np.random.default_rng(ns.seed)  # every arm draws the same sequences
         torch.manual_seed(ns.seed)
-        agent = copy.deepcopy(run_agent)  # the optimizer's state too, on the copy's parameters
+        agent = copy.deepcopy(run_agent) if ns.fresh is None else fresh_agent(run_agent, ns.fresh)
         if ns.free_nats is not None:
             agent.wm.cfg = dataclasses.replace(agent.wm.cfg, free_nats=ns.free_nats)
         name = f"{batch}x{steps}"

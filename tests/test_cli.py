@@ -340,19 +340,20 @@ def test_open_loop_reach_covers_every_cell_once(trained_run):
 
 
 WORLD_MODEL_WHATIF = FITNESS_MAP.with_name("world_model_whatif.py")
-FREE_NATS = ("--free-nats", "0.5")
+WHATIF_OPTIONS = ("--free-nats", "0.5", "--fresh", "paper")
 
 
 @pytest.mark.slow
 def test_world_model_whatif_trains_copies_on_fixed_episodes(trained_run):
-    """benchmarks/world_model_whatif.py on a real run: every arm starts from the checkpoint's
-    own model (identical 0-update lines), the episodes it predicts stay fixed, the copies learn
-    (losses reported) and the run directory stays as it was; a malformed arm is refused."""
+    """benchmarks/world_model_whatif.py on a real run: every arm starts from the same model (here
+    fresh, of the original's sizes: identical 0-update lines), the episodes it predicts stay
+    fixed, the copies learn (losses reported) and the run directory stays as it was; a malformed
+    arm is refused."""
     logdir, *_ = trained_run
     before = {p: p.read_bytes() for p in sorted(logdir.rglob("*")) if p.is_file()}
     whatif = [sys.executable, str(WORLD_MODEL_WHATIF), str(logdir), "--replay", str(logdir)]
     out = subprocess.run(
-        [*whatif, "--arms", "2x1", "3x2", "--updates", "2", "--report-every", "1", *FREE_NATS],
+        [*whatif, "--arms", "2x1", "3x2", "--updates", "2", "--report-every", "1", *WHATIF_OPTIONS],
         capture_output=True,
         text=True,
         timeout=600,
@@ -368,6 +369,9 @@ def test_world_model_whatif_trains_copies_on_fixed_episodes(trained_run):
     }
     assert len({json.dumps(x["real_success_by_band"]) for x in lines}) == 1
     assert {x["free_nats"] for x in lines} == {0.5}  # as asked, not the run's
+    paper = {"deter": 200, "stoch": 50, "hidden": 200, "units": 400}  # not the debug run's
+    assert all(x["model_sizes"] == paper for x in lines)
+    assert {x["world_model"] for x in lines} == {"fresh, paper sizes"}
     for x in lines:
         walls = x["paths_through_walls_within_horizon"], x["paths_through_walls"]
         assert 0 <= walls[0] <= walls[1] <= 1
