@@ -37,11 +37,11 @@ import numpy as np
 import torch
 from eval_distances import band_label, band_means, by_band, enters_cell, ring_rows
 from fitness_map import (
-    check_schedule,
     decoded_positions,
-    load_probe,
+    parse_whatif,
     real_sequences,
     start_distances,
+    whatif_parser,
 )
 
 from peg.envs.pointmaze import bfs_distances
@@ -57,27 +57,17 @@ def arm(text: str) -> tuple[int, int]:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser()
-    parser.add_argument("ckpt_dir", type=Path)
-    parser.add_argument("--replay", type=Path, required=True, help="the run whose replay to use")
+    parser = whatif_parser(updates=2000, report_every=500)
     parser.add_argument("--arms", type=arm, nargs="+", default=[(16, 200), (45, 0)])
-    parser.add_argument("--updates", type=int, default=2000)
-    parser.add_argument("--report-every", type=int, default=500)
     parser.add_argument("--pool", type=int, default=4096, help="real 50-step sequences")
     parser.add_argument(
         "--td-negative-factor", type=float, help="D's negatives (default: the run's)"
     )
     parser.add_argument("--imagined", type=int, default=4, help="imagined rollouts per cell")
-    parser.add_argument("--seed", type=int, default=0)
-    ns = parser.parse_args()
-    check_schedule(parser, ns, "--imagined")
+    ns, probe = parse_whatif(parser, "--imagined")
     biggest = max(batch for batch, _ in ns.arms)
     if ns.pool < biggest:
         parser.error(f"--pool {ns.pool}: need at least the largest batch, {biggest} sequences")
-    try:
-        probe = load_probe(ns.ckpt_dir, ns.replay, ns.seed)
-    except ValueError as e:
-        parser.error(str(e))
     agent, cfg = probe.agent, probe.cfg
     pool, sample = real_sequences(probe.episodes, cfg, agent, ns.seed + 2, ns.pool)
     pool = pool.map(lambda x: x.transpose(0, 1))  # (B, T), as the replay's batches

@@ -33,14 +33,14 @@ import numpy as np
 import torch
 from fitness_map import (
     REWARD_SEQUENCES,
-    check_schedule,
     imagine,
     imagined_in_unvisited,
     imagined_rewards,
-    load_probe,
+    parse_whatif,
     real_rewards,
     real_sequences,
     split_mean,
+    whatif_parser,
 )
 
 from peg.behavior.explorer import Disagreement
@@ -63,25 +63,15 @@ def ensemble_size(text: str) -> tuple[int, int, int] | str:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser()
-    parser.add_argument("ckpt_dir", type=Path)
-    parser.add_argument("--replay", type=Path, required=True, help="the run whose replay to use")
+    parser = whatif_parser(updates=2000, report_every=500)
     parser.add_argument(
         "--ensembles", type=ensemble_size, nargs="+", default=[OWN, (5, 3, 128), (10, 4, 400)]
     )
-    parser.add_argument("--updates", type=int, default=2000)
-    parser.add_argument("--report-every", type=int, default=500)
     parser.add_argument(
         "--pool", type=int, default=4096, help="real 50-step sequences the ensembles learn from"
     )
     parser.add_argument("--samples", type=int, default=16, help="rollouts per cell")
-    parser.add_argument("--seed", type=int, default=0)
-    ns = parser.parse_args()
-    check_schedule(parser, ns, "--samples")
-    try:
-        probe = load_probe(ns.ckpt_dir, ns.replay, ns.seed)
-    except ValueError as e:
-        parser.error(str(e))
+    ns, probe = parse_whatif(parser, "--samples")
     agent, cfg = probe.agent, probe.cfg
     if ns.pool < cfg.batch:
         parser.error(f"--pool {ns.pool}: need at least the run's batch, {cfg.batch} sequences")

@@ -317,15 +317,44 @@ GOAL_GROUPS = ("visited_goals", "unvisited_goals")
 """`split_mean`'s names for per-goal values, by whether the run visited the goal's cell."""
 
 
-def check_schedule(parser: argparse.ArgumentParser, ns: argparse.Namespace, rollouts: str) -> None:
+def check_schedule(
+    parser: argparse.ArgumentParser, ns: argparse.Namespace, rollouts: str | None = None
+) -> None:
     """The what-ifs' one-line refusal of a bad `--updates` / `--report-every` and of fewer than
-    one rollout in the option `rollouts` (e.g. '--samples')."""
-    count = getattr(ns, rollouts.removeprefix("--").replace("-", "_"))
+    one rollout in the option `rollouts` (e.g. '--samples'), where the what-if has one."""
+    count = 1 if rollouts is None else getattr(ns, rollouts.removeprefix("--").replace("-", "_"))
     if ns.updates < 1 or not 1 <= ns.report_every <= ns.updates or count < 1:
+        asked = "" if rollouts is None else f" {rollouts} {count}"
+        need = "" if rollouts is None else f" and {rollouts.removeprefix('--')} >= 1"
         parser.error(
-            f"--updates {ns.updates} --report-every {ns.report_every} {rollouts} {count}: "
-            f"need 1 <= report-every <= updates and {rollouts.removeprefix('--')} >= 1"
+            f"--updates {ns.updates} --report-every {ns.report_every}{asked}: "
+            f"need 1 <= report-every <= updates{need}"
         )
+
+
+def whatif_parser(updates: int, report_every: int) -> argparse.ArgumentParser:
+    """The what-ifs' common arguments: CKPT_DIR, --replay RUN_DIR, --updates, --report-every and
+    --seed, with these defaults."""
+    parser = argparse.ArgumentParser()
+    parser.add_argument("ckpt_dir", type=Path)
+    parser.add_argument("--replay", type=Path, required=True, help="the run whose replay to use")
+    parser.add_argument("--updates", type=int, default=updates)
+    parser.add_argument("--report-every", type=int, default=report_every)
+    parser.add_argument("--seed", type=int, default=0)
+    return parser
+
+
+def parse_whatif(
+    parser: argparse.ArgumentParser, rollouts: str | None = None
+) -> tuple[argparse.Namespace, Probe]:
+    """The what-if's arguments (`check_schedule`) and its probe of CKPT_DIR with the run's replay;
+    the parser's one-line error otherwise."""
+    ns = parser.parse_args()
+    check_schedule(parser, ns, rollouts)
+    try:
+        return ns, load_probe(ns.ckpt_dir, ns.replay, ns.seed)
+    except ValueError as e:
+        parser.error(str(e))
 
 
 def main() -> None:

@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from fitness_map import load_probe
+from fitness_map import parse_whatif, whatif_parser
 from open_loop_reach import band_lines, real_episodes
 
 from peg.agent import Agent
@@ -70,12 +70,8 @@ def fresh_agent(run_agent: Agent, sizes: str) -> Agent:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser()
-    parser.add_argument("ckpt_dir", type=Path)
-    parser.add_argument("--replay", type=Path, required=True, help="the run whose replay to use")
+    parser = whatif_parser(updates=1000, report_every=250)
     parser.add_argument("--arms", type=arm, nargs="+", default=[(16, 1), (45, 2)])
-    parser.add_argument("--updates", type=int, default=1000)
-    parser.add_argument("--report-every", type=int, default=250)
     parser.add_argument(
         "--free-nats", type=float, help="the copies' KL free nats (default: the run's)"
     )
@@ -84,15 +80,7 @@ def main() -> None:
         choices=("run", "paper"),
         help="start each copy from fresh weights: of the run's sizes or of the original's",
     )
-    parser.add_argument("--seed", type=int, default=0)
-    ns = parser.parse_args()
-    for flag in ("updates", "report_every"):
-        if getattr(ns, flag) < 1:
-            parser.error(f"--{flag.replace('_', '-')} {getattr(ns, flag)}: give at least 1")
-    try:
-        probe = load_probe(ns.ckpt_dir, ns.replay, ns.seed)
-    except ValueError as e:
-        parser.error(str(e))
+    ns, probe = parse_whatif(parser)
     run_agent, cfg = probe.agent, probe.cfg
     maze, cells, episodes = real_episodes(cfg, run_agent)
     replay = Replay(cfg.replay_capacity)

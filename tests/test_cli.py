@@ -382,9 +382,10 @@ def test_world_model_whatif_trains_copies_on_fixed_episodes(trained_run):
     after = {p: p.read_bytes() for p in sorted(logdir.rglob("*")) if p.is_file()}
     assert after == before, "the what-if wrote into the run directory"
 
-    refused = subprocess.run([*whatif, "--arms", "0x1"], capture_output=True, text=True)
-    assert refused.returncode == 2 and "'0x1'" in refused.stderr.strip().splitlines()[-1]
-    assert "Traceback" not in refused.stderr
+    for bad, named in ((["--arms", "0x1"], "'0x1'"), (["--report-every", "3"], "--report-every 3")):
+        refused = subprocess.run([*whatif, *bad, "--updates", "2"], capture_output=True, text=True)
+        assert refused.returncode == 2 and named in refused.stderr.strip().splitlines()[-1]
+        assert "Traceback" not in refused.stderr
 
 
 def test_wall_crossings_count_a_path_through_a_wall_not_noise_along_it(monkeypatch):
