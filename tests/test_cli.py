@@ -29,6 +29,21 @@ def peg(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
     )
 
 
+def script_lines(*command: str) -> list[dict]:
+    """The JSON lines that a benchmark script (its path and arguments) prints; it must exit 0."""
+    out = subprocess.run([sys.executable, *command], capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr
+    return [json.loads(line) for line in out.stdout.splitlines()]
+
+
+def assert_refused(*command: str, named: str) -> None:
+    """A benchmark script refuses its arguments: exit code 2 and a last line naming `named`,
+    never a traceback."""
+    out = subprocess.run([sys.executable, *command], capture_output=True, text=True, timeout=600)
+    assert out.returncode == 2 and named in out.stderr.strip().splitlines()[-1]
+    assert "Traceback" not in out.stderr
+
+
 @pytest.fixture(scope="module")
 def trained_run(tmp_path_factory, request):
     """A debug run on the --device option's device."""
@@ -151,11 +166,7 @@ def test_fitness_map_scores_every_cell_and_counts_the_replay(trained_run, tmp_pa
 
     logdir, *_ = trained_run
     args = [str(logdir), "--out", str(tmp_path / "map.png"), "--samples", "2", "--searches", "2"]
-    out = subprocess.run(
-        [sys.executable, str(FITNESS_MAP), *args], capture_output=True, text=True, timeout=600
-    )
-    assert out.returncode == 0, out.stderr
-    report = json.loads(out.stdout)
+    (report,) = script_lines(str(FITNESS_MAP), *args)
     rows = report["per_cell"]["rows"]
     assert len(rows) == 100 and len({(r[0], r[1]) for r in rows}) == 100
     maze = load_layout(None)
@@ -200,14 +211,7 @@ def test_fitness_map_scores_every_cell_and_counts_the_replay(trained_run, tmp_pa
     bare.mkdir()
     shutil.copy(logdir / "config.yaml", bare)
     shutil.copytree(logdir / "checkpoints", bare / "checkpoints")
-    refused = subprocess.run(
-        [sys.executable, str(FITNESS_MAP), str(bare), "--out", str(tmp_path / "x.png")],
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    assert refused.returncode == 2 and "--replay" in refused.stderr.strip().splitlines()[-1]
-    assert "Traceback" not in refused.stderr
+    assert_refused(str(FITNESS_MAP), str(bare), "--out", str(tmp_path / "x.png"), named="--replay")
 
 
 ENSEMBLE_WHATIF = FITNESS_MAP.with_name("ensemble_whatif.py")
@@ -220,34 +224,16 @@ def test_ensemble_whatif_scores_as_the_probe_does(trained_run, tmp_path):
     before and at each interval of their training; a malformed size is refused in one line."""
     logdir, *_ = trained_run
     common = [str(logdir), "--samples", "2"]
-    probe = subprocess.run(
-        [
-            sys.executable,
-            str(FITNESS_MAP),
-            *common,
-            "--searches",
-            "1",
-            "--out",
-            str(tmp_path / "m.png"),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=600,
+    out = ["--out", str(tmp_path / "m.png")]
+    (probe,) = script_lines(str(FITNESS_MAP), *common, "--searches", "1", *out)
+    whatif = [str(ENSEMBLE_WHATIF), *common, "--replay", str(logdir)]
+    lines = script_lines(
+        *whatif, "--ensembles", "own", "2x2x16", "--updates", "4", "--report-every", "2"
     )
-    assert probe.returncode == 0, probe.stderr
-    whatif = [sys.executable, str(ENSEMBLE_WHATIF), *common, "--replay", str(logdir)]
-    out = subprocess.run(
-        [*whatif, "--ensembles", "own", "2x2x16", "--updates", "4", "--report-every", "2"],
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    assert out.returncode == 0, out.stderr
-    lines = [json.loads(line) for line in out.stdout.splitlines()]
     assert [(x["ensemble"], x["updates"]) for x in lines] == [
         (name, step) for name in ("the run's (3x2x32)", "fresh 2x2x16") for step in (0, 2, 4)
     ]
-    expected = json.loads(probe.stdout)["intrinsic_reward_of_imagined_states"]
+    expected = probe["intrinsic_reward_of_imagined_states"]
     own = lines[0]["imagined_reward"]
     for group, value in expected.items():
         assert own[group] == (None if value is None else pytest.approx(value, abs=1e-4))
@@ -255,11 +241,7 @@ def test_ensemble_whatif_scores_as_the_probe_does(trained_run, tmp_path):
     assert all(x["train_loss"] > 0 for x in lines if x["updates"])
     assert lines[2]["imagined_reward"] != own  # the copy of the run's ensemble learned
 
-    refused = subprocess.run(
-        [*whatif, "--ensembles", "2x0x16"], capture_output=True, text=True, timeout=600
-    )
-    assert refused.returncode == 2 and "'2x0x16'" in refused.stderr.strip().splitlines()[-1]
-    assert "Traceback" not in refused.stderr
+    assert_refused(*whatif, "--ensembles", "2x0x16", named="'2x0x16'")
 
 
 ACHIEVER_WHATIF = FITNESS_MAP.with_name("achiever_whatif.py")
@@ -273,24 +255,12 @@ def test_achiever_whatif_starts_from_the_runs_reach_and_trains_a_copy(trained_ru
     losses are reported) while the run directory stays as it was; a malformed arm is refused."""
     logdir, *_ = trained_run
     before = {p: p.read_bytes() for p in sorted(logdir.rglob("*")) if p.is_file()}
-    rings = subprocess.run(
-        [sys.executable, str(EVAL_DISTANCES), str(logdir), "--rings"],
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    assert rings.returncode == 0, rings.stderr
-    rows = [json.loads(line) for line in rings.stdout.splitlines()]
-    whatif = [sys.executable, str(ACHIEVER_WHATIF), str(logdir), "--replay", str(logdir)]
+    rows = script_lines(str(EVAL_DISTANCES), str(logdir), "--rings")
+    whatif = [str(ACHIEVER_WHATIF), str(logdir), "--replay", str(logdir)]
     small = ["--pool", "8", "--td-negative-factor", "0.5", "--imagined", "1"]
-    out = subprocess.run(
-        [*whatif, "--arms", "4x20", "4x0", "--updates", "2", "--report-every", "1", *small],
-        capture_output=True,
-        text=True,
-        timeout=600,
+    lines = script_lines(
+        *whatif, "--arms", "4x20", "4x0", "--updates", "2", "--report-every", "1", *small
     )
-    assert out.returncode == 0, out.stderr
-    lines = [json.loads(line) for line in out.stdout.splitlines()]
     assert [(x["arm"], x["updates"]) for x in lines] == [
         (name, step) for name in ("4x20", "4x200") for step in (0, 1, 2)
     ]
@@ -310,9 +280,7 @@ def test_achiever_whatif_starts_from_the_runs_reach_and_trains_a_copy(trained_ru
     after = {p: p.read_bytes() for p in sorted(logdir.rglob("*")) if p.is_file()}
     assert after == before, "the what-if wrote into the run directory"
 
-    refused = subprocess.run([*whatif, "--arms", "0x20"], capture_output=True, text=True)
-    assert refused.returncode == 2 and "'0x20'" in refused.stderr.strip().splitlines()[-1]
-    assert "Traceback" not in refused.stderr
+    assert_refused(*whatif, "--arms", "0x20", named="'0x20'")
 
 
 OPEN_LOOP_REACH = FITNESS_MAP.with_name("open_loop_reach.py")
@@ -323,11 +291,7 @@ def test_open_loop_reach_covers_every_cell_once(trained_run):
     """benchmarks/open_loop_reach.py on a real run: one line per band of maze distance, the
     bands' goals adding up to the maze's reachable cells, shares in [0, 1]."""
     logdir, *_ = trained_run
-    out = subprocess.run(
-        [sys.executable, str(OPEN_LOOP_REACH), str(logdir)], capture_output=True, text=True
-    )
-    assert out.returncode == 0, out.stderr
-    lines = [json.loads(line) for line in out.stdout.splitlines()]
+    lines = script_lines(str(OPEN_LOOP_REACH), str(logdir))
     assert sum(x["goals"] for x in lines) == 100 and lines[0]["cells_from_start"] == "0-2"
     for x in lines:
         shares = [x["real_success"], x["predicted_success"]]
@@ -351,15 +315,10 @@ def test_world_model_whatif_trains_copies_on_fixed_episodes(trained_run):
     arm is refused."""
     logdir, *_ = trained_run
     before = {p: p.read_bytes() for p in sorted(logdir.rglob("*")) if p.is_file()}
-    whatif = [sys.executable, str(WORLD_MODEL_WHATIF), str(logdir), "--replay", str(logdir)]
-    out = subprocess.run(
-        [*whatif, "--arms", "2x1", "3x2", "--updates", "2", "--report-every", "1", *WHATIF_OPTIONS],
-        capture_output=True,
-        text=True,
-        timeout=600,
+    whatif = [str(WORLD_MODEL_WHATIF), str(logdir), "--replay", str(logdir)]
+    lines = script_lines(
+        *whatif, "--arms", "2x1", "3x2", "--updates", "2", "--report-every", "1", *WHATIF_OPTIONS
     )
-    assert out.returncode == 0, out.stderr
-    lines = [json.loads(line) for line in out.stdout.splitlines()]
     assert [(x["arm"], x["updates"]) for x in lines] == [
         (name, step) for name in ("2x1", "3x2") for step in (0, 1, 2)
     ]
@@ -382,10 +341,8 @@ def test_world_model_whatif_trains_copies_on_fixed_episodes(trained_run):
     after = {p: p.read_bytes() for p in sorted(logdir.rglob("*")) if p.is_file()}
     assert after == before, "the what-if wrote into the run directory"
 
-    for bad, named in ((["--arms", "0x1"], "'0x1'"), (["--report-every", "3"], "--report-every 3")):
-        refused = subprocess.run([*whatif, *bad, "--updates", "2"], capture_output=True, text=True)
-        assert refused.returncode == 2 and named in refused.stderr.strip().splitlines()[-1]
-        assert "Traceback" not in refused.stderr
+    assert_refused(*whatif, "--arms", "0x1", named="'0x1'")
+    assert_refused(*whatif, "--updates", "2", "--report-every", "3", named="--report-every 3")
 
 
 def test_wall_crossings_count_a_path_through_a_wall_not_noise_along_it(monkeypatch):
@@ -508,7 +465,7 @@ def test_fitness_map_measures_have_known_answers(monkeypatch):
             ],
             1,
         )
-        through, jumped = probe.cell_changes_through_walls(core, maze, paths)
+        through, jumped = probe.wall_crossings(core, maze, paths)
         assert through[0].tolist() == [True, False, False, False], axis
         assert jumped[0].tolist() == [False, False, False, True], axis
 
