@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The Point Maze reproduction runs (issue 24): starts or resumes each run detached at the lowest
 # priority with one thread, then prints where each stands. Idempotent: a run that is already
-# training is left alone. Run it whenever work on the project resumes.
+# training, or finished (evaluated and checkpointed at 400,000 env steps), is left alone. Run it
+# whenever work on the project resumes.
 #   scripts/campaign.sh           start/resume every run and the reproduction watcher, then print
 #                                 the status
 #   scripts/campaign.sh status    only print the status
@@ -36,6 +37,11 @@ LOWEST=(setsid bash -c 'echo 19 >/proc/self/autogroup 2>/dev/null; exec nice -n 
 running() {  # the pid of the peg train holding logdir $1's run lock, if any
   .venv/bin/python -c 'import sys; from peg.run.rundir import lock_holder
 print(lock_holder(sys.argv[1]) or "")' "$1"
+}
+
+finished() {  # whether run $1 was evaluated and checkpointed at its last step (peg.sweep's test)
+  .venv/bin/python -c 'import sys; from pathlib import Path; from peg.sweep import is_finished
+sys.exit(0 if is_finished(Path(sys.argv[1]), int(sys.argv[2])) else 1)' "$1" "$STEPS"
 }
 
 probe_once() {  # $1: the output file, written once (a kept checkpoint does not change); then
@@ -118,7 +124,7 @@ if [ "${1:-}" != "status" ]; then
   fi
   for entry in "${CAMPAIGN[@]}"; do
     name="${entry%%|*}"; args="${entry#*|}"; dir="$RUNS/$name"
-    if [ -n "$(running "$dir")" ]; then continue; fi
+    if [ -n "$(running "$dir")" ] || finished "$dir"; then continue; fi
     # shellcheck disable=SC2086  # args is a list of flags
     PYTHONPATH="$CODE/src" OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 "${LOWEST[@]}" \
       .venv/bin/python -m peg.cli train $args --steps "$STEPS" --logdir "$dir" \
@@ -156,7 +162,7 @@ if metrics.exists():
             success = (event["step"], event["eval/success_mean"])
         if "time/elapsed" in event:  # training wall time, summed over resumes
             clock.append((event["time/elapsed"], int(event["step"])))
-state = f"running (pid {pid})" if pid else "stopped"
+state = f"running (pid {pid})" if pid else ("finished" if steps >= 400_000 else "stopped")
 last = "no evaluation yet" if success is None else f"success {success[1]:.2f} at {success[0]}"
 pace = ""
 recent = [c for c in clock if clock and c[0] >= clock[-1][0] - 3600]  # the last training hour
