@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 from eval_distances import BAND, band_label, band_means, by_band
+from open_loop_reach import pooled
 from preset_study_table import reach_measures
 
 from peg.envs.pointmaze import EVAL_GOALS
@@ -252,18 +253,13 @@ def world_model_table(folder: Path) -> str:
     head.append("decoder error")
     rows = []
     for m, run, lines in tables:
-        goals = sum(x["goals"] for x in lines)
-
-        def pooled(key: str, lines: list[dict] = lines, goals: int = goals) -> float:
-            return sum(x[key] * x["goals"] for x in lines) / goals
-
         row = [row_label(run, m, lines[0]["env_steps"])]
-        row.append(f"{pooled('predicted_paths_through_walls_within_it'):.2f}")
+        row.append(f"{pooled(lines, 'predicted_paths_through_walls_within_it'):.2f}")
         for x in lines:
             error = x["position_error_by_horizon"].get(str(horizon))
             shown = "-" if error is None else f"{error:.2f}"
             row.append(f"{x['predicted_paths_through_walls_within_it']:.2f} / {shown}")
-        row.append(f"{pooled('posterior_position_error'):.2f}")
+        row.append(f"{pooled(lines, 'posterior_position_error'):.2f}")
         rows.append(row)
     return markdown(head, rows)
 

@@ -19,6 +19,7 @@ long paths predicts successes the maze refuses. Reads the directory only.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 from pathlib import Path
 
@@ -43,13 +44,22 @@ INSIDE = 0.2
 about 0.1 (the 1-step error), and real paths slide along walls."""
 
 
-def cell_changes_through_walls(maze: MazeLayout, path: np.ndarray) -> int:
-    """How often positions `path` (T, 2) go through a wall. The path's cell follows it while each
-    change is one the maze allows (the new cell's maze distance from the old equals their distance
-    on the grid); a change through a wall counts, and moves the cell, once the path is `INSIDE`
-    deep in the new cell, so noise along a wall does not count. Unlike the per-move check of
-    `fitness_map.wall_crossings` (both ends of one move clear of the wall), it also counts a path
-    that drifts through a wall in small moves or jumps across it."""
+def cell_distances(maze: MazeLayout) -> np.ndarray:
+    """The maze distance between every two cells, (width, height, width, height); -1 where
+    unconnected. Computed once per maze for `cell_changes_through_walls`."""
+    return np.stack(
+        [bfs_distances(maze, (x, y)) for x, y in np.ndindex(maze.width, maze.height)]
+    ).reshape(maze.width, maze.height, maze.width, maze.height)
+
+
+def cell_changes_through_walls(maze: MazeLayout, between: np.ndarray, path: np.ndarray) -> int:
+    """How often positions `path` (T, 2) go through a wall (`between`: `cell_distances(maze)`).
+    The path's cell follows it while each change is one the maze allows (the new cell's maze
+    distance from the old equals their distance on the grid); a change through a wall counts, and
+    moves the cell, once the path is `INSIDE` deep in the new cell, so noise along a wall does not
+    count. Unlike the per-move check of `fitness_map.wall_crossings` (both ends of one move clear
+    of the wall), it also counts a path that drifts through a wall in small moves or jumps across
+    it."""
     cells = maze.cell_of(path)
     deep = (np.abs(path - cells) <= 0.5 - INSIDE).all(-1)
     crossings, current = 0, tuple(cells[0])
@@ -57,7 +67,7 @@ def cell_changes_through_walls(maze: MazeLayout, path: np.ndarray) -> int:
         if cell == current:
             continue
         grid = abs(cell[0] - current[0]) + abs(cell[1] - current[1])
-        through_wall = bfs_distances(maze, current)[cell] != grid
+        through_wall = between[current + cell] != grid
         if through_wall and not inside:
             continue
         crossings += int(through_wall)
@@ -88,6 +98,7 @@ def band_lines(
     `agent`'s world model (`horizon`: the achiever's imagination)."""
     key = agent.wm.spec.kind
     dist = bfs_distances(maze, maze.start_cell)
+    walls = functools.partial(cell_changes_through_walls, maze, cell_distances(maze))
     # The posterior's first state is sampled, so the order of the calls matters: all the open-loop
     # predictions first (as before the posterior's error was reported), then the posteriors.
     preds = [open_loop(agent, ep, key, context=1)[:, :2].astype(np.float64) for ep in episodes]
@@ -97,14 +108,14 @@ def band_lines(
     rows: dict[int, list[dict]] = {}
     for cell, ep, pred, posterior in zip(cells, episodes, preds, posteriors, strict=True):
         truth = ep["state"][:, :2].astype(np.float64)
-        if cell_changes_through_walls(maze, truth):
+        if walls(truth):
             raise SystemExit(f"a real episode toward {cell} went through a wall")
         rows.setdefault(int(dist[int(cell[0]), int(cell[1])]) // BAND, []).append(
             {
                 "real": bool(enters_cell(maze, truth, cell)),
                 "imagined": bool(enters_cell(maze, pred, cell)),
-                "through_wall": cell_changes_through_walls(maze, pred) > 0,
-                "through_wall_early": cell_changes_through_walls(maze, pred[: horizon + 1]) > 0,
+                "through_wall": walls(pred) > 0,
+                "through_wall_early": walls(pred[: horizon + 1]) > 0,
                 "error": np.linalg.norm(pred - truth, axis=-1),
                 "posterior_error": float(np.linalg.norm(posterior - truth, axis=-1).mean()),
             }
@@ -146,6 +157,12 @@ def band_lines(
             }
         )
     return lines
+
+
+def pooled(lines: list[dict], key: str) -> float:
+    """The per-goal mean of `key` over the bands of `band_lines` (each band weighted by its
+    goals)."""
+    return sum(float(x[key]) * x["goals"] for x in lines) / sum(x["goals"] for x in lines)
 
 
 def main() -> None:

@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 import torch
 from fitness_map import parse_whatif, whatif_parser
-from open_loop_reach import band_lines, real_episodes
+from open_loop_reach import band_lines, pooled, real_episodes
 
 from peg.agent import Agent
 from peg.config import ModelConfig
@@ -49,11 +49,6 @@ def arm(text: str) -> tuple[int, int]:
     if not (match := re.fullmatch(r"(\d+)x(\d+)", text)) or 0 in (int(match[1]), int(match[2])):
         raise argparse.ArgumentTypeError(f"{text!r}: give BATCHxSTEPS, e.g. 16x1 or 45x2")
     return int(match[1]), int(match[2])
-
-
-def pooled(lines: list[dict], key: str) -> float:
-    """The per-goal mean of `key` over the bands of `band_lines`."""
-    return sum(float(x[key]) * x["goals"] for x in lines) / sum(x["goals"] for x in lines)
 
 
 SIZES = ("deter", "stoch", "hidden", "units")

@@ -144,11 +144,12 @@ if [ "${1:-}" != "status" ]; then
 fi
 
 for entry in "${CAMPAIGN[@]}"; do
-  name="${entry%%|*}"; dir="$RUNS/$name"; pid="$(running "$dir")"
-  .venv/bin/python - "$dir" "$name" "${pid:-}" <<'EOF'
+  name="${entry%%|*}"; dir="$RUNS/$name"; pid="$(running "$dir")"; ended=""
+  [ -z "$pid" ] && finished "$dir" && ended=1
+  .venv/bin/python - "$dir" "$name" "${pid:-}" "$ended" <<'EOF'
 import json, sys
 from pathlib import Path
-logdir, name, pid = Path(sys.argv[1]), sys.argv[2], sys.argv[3]
+logdir, name, pid, ended = Path(sys.argv[1]), sys.argv[2], sys.argv[3], sys.argv[4]
 steps, success, clock = 0, None, []
 metrics = logdir / "metrics.jsonl"
 if metrics.exists():
@@ -162,7 +163,7 @@ if metrics.exists():
             success = (event["step"], event["eval/success_mean"])
         if "time/elapsed" in event:  # training wall time, summed over resumes
             clock.append((event["time/elapsed"], int(event["step"])))
-state = f"running (pid {pid})" if pid else ("finished" if steps >= 400_000 else "stopped")
+state = f"running (pid {pid})" if pid else ("finished" if ended else "stopped")
 last = "no evaluation yet" if success is None else f"success {success[1]:.2f} at {success[0]}"
 pace = ""
 recent = [c for c in clock if clock and c[0] >= clock[-1][0] - 3600]  # the last training hour

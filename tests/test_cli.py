@@ -352,9 +352,12 @@ def test_wall_crossings_count_a_path_through_a_wall_not_noise_along_it(monkeypat
     from peg.envs.pointmaze import PointMazeCore, bfs_distances, load_layout
 
     monkeypatch.syspath_prepend(str(OPEN_LOOP_REACH.parent))
-    from open_loop_reach import cell_changes_through_walls
+    from open_loop_reach import cell_changes_through_walls, cell_distances
 
     maze = load_layout()
+    between = cell_distances(maze)
+    assert (between[maze.start_cell] == bfs_distances(maze, maze.start_cell)).all()
+    assert (between == between.transpose(2, 3, 0, 1)).all()  # symmetric
     core, rng = PointMazeCore(maze), np.random.default_rng(0)
     pos = np.zeros((64, 2))
     paths = [pos]
@@ -363,7 +366,7 @@ def test_wall_crossings_count_a_path_through_a_wall_not_noise_along_it(monkeypat
         paths.append(pos)
     paths = np.stack(paths, 1)
     assert len({tuple(c) for c in maze.cell_of(paths).reshape(-1, 2)}) > 20  # it went places
-    assert all(cell_changes_through_walls(maze, path) == 0 for path in paths)
+    assert all(cell_changes_through_walls(maze, between, path) == 0 for path in paths)
 
     # A blocked boundary between two neighbouring open cells: x = i - 0.5 in row y.
     i, y = next(
@@ -373,9 +376,9 @@ def test_wall_crossings_count_a_path_through_a_wall_not_noise_along_it(monkeypat
     )
     left, right = np.array([i - 1.0, y]), np.array([i, y], float)
     jitter = np.array([left, [i - 0.45, y], [i - 0.55, y], [i - 0.45, y], left])
-    assert cell_changes_through_walls(maze, jitter) == 0
-    assert cell_changes_through_walls(maze, np.array([left, [i - 0.45, y], right])) == 1
-    assert cell_changes_through_walls(maze, np.array([left, right, left])) == 2
+    assert cell_changes_through_walls(maze, between, jitter) == 0
+    assert cell_changes_through_walls(maze, between, np.array([left, [i - 0.45, y], right])) == 1
+    assert cell_changes_through_walls(maze, between, np.array([left, right, left])) == 2
 
 
 def load_fitness_map(monkeypatch):
